@@ -61,12 +61,7 @@ class Camera:
 
     def __post_init__(self) -> None:
         where = f"camera {self.name!r}"
-        try:
-            size = tuple(int(v) for v in self.size)
-        except (TypeError, ValueError):
-            raise CalibrationError(f"{where}: size must be [width, height], got {self.size!r}") from None
-        if len(size) != 2 or min(size) <= 0:
-            raise CalibrationError(f"{where}: size must be two positive integers [width, height], got {self.size!r}")
+        size = _as_size(self.size, where)
         K = _as_float_array(self.K, (3, 3), f"{where}: K")
         dist = _as_float_array(self.dist, None, f"{where}: dist").ravel()
         if dist.size not in (4, 5):
@@ -195,6 +190,27 @@ class Rig:
 
     def __len__(self) -> int:
         return len(self.cameras)
+
+
+def _as_size(value, where: str) -> tuple[int, int]:
+    """``(width, height)`` as two positive integers; non-integral values are refused, not truncated."""
+    bad = CalibrationError(f"{where}: size must be two positive integers [width, height], got {value!r}")
+    if isinstance(value, (str, bytes)):
+        raise bad  # a string is iterable: "64" must not become (6, 4)
+    try:
+        items = list(value)
+    except TypeError:
+        raise bad from None
+    if len(items) != 2:
+        raise bad
+    size = []
+    for v in items:
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise bad
+        if not np.isfinite(v) or v != int(v) or v <= 0:
+            raise bad
+        size.append(int(v))
+    return size[0], size[1]
 
 
 def _as_float_array(value, shape, what: str) -> np.ndarray:

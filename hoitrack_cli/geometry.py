@@ -21,12 +21,13 @@ _AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
 # Below this angle the Taylor series of sin(t)/t and (1 - cos t)/t^2 are used (round-off).
 _SMALL_ANGLE = 1e-6
 
+# matrix_to_euler treats |cos(middle angle)| (|sin| for proper Euler) below this as gimbal lock.
+_GIMBAL_LOCK = 1e-12
 
-def _check_order(order: str, *, distinct: bool = False) -> list[int]:
+
+def _check_order(order: str) -> list[int]:
     if not isinstance(order, str) or not 1 <= len(order) <= 3 or any(c not in _AXIS_INDEX for c in order):
         raise ValueError(f"Invalid Euler order {order!r}: expected 1 to 3 letters from 'xyz'.")
-    if distinct and (len(order) != 3 or len(set(order)) != 3):
-        raise ValueError(f"Euler order {order!r} must name three distinct axes to be inverted.")
     return [_AXIS_INDEX[c] for c in order]
 
 
@@ -82,37 +83,62 @@ def euler_to_matrix(angles: np.ndarray, order: str) -> np.ndarray:
 
 
 def matrix_to_euler(matrix: np.ndarray, order: str) -> np.ndarray:
-    """Intrinsic Tait-Bryan angles of a rotation matrix (inverse of :func:`euler_to_matrix`).
+    """Intrinsic Euler angles of a rotation matrix (inverse of :func:`euler_to_matrix`).
 
-    The middle angle is in ``[-pi/2, pi/2]``, the others in ``(-pi, pi]``. At gimbal lock (middle
-    angle at +-pi/2) the last angle is set to zero and the first absorbs the remaining rotation.
+    Both families of three-axis orders are handled: Tait-Bryan (three distinct axes, e.g.
+    ``"zyx"``; middle angle in ``[-pi/2, pi/2]``) and proper Euler (first axis repeated, e.g.
+    ``"zyz"``; middle angle in ``[0, pi]``). The other two angles are in ``(-pi, pi]``. At gimbal
+    lock the last angle is set to zero and the first absorbs the remaining rotation.
 
     Parameters
     ----------
     matrix : ndarray of shape (..., 3, 3)
     order : str
-        Three distinct axis letters.
+        Three axis letters, the second different from the first and the third.
 
     Returns
     -------
     ndarray of shape (..., 3)
     """
-    i, j, k = _check_order(order, distinct=True)
+    axes = _check_order(order)
+    if len(axes) != 3 or axes[0] == axes[1] or axes[1] == axes[2]:
+        raise ValueError(f"Euler order {order!r} cannot be inverted: need three axes with the middle one distinct.")
     matrix = _check_matrix(matrix)
+    batch = matrix.shape[:-2]
+    m = matrix.reshape(-1, 3, 3)  # one batch axis, so that a single matrix can be masked too
+    i, j = axes[0], axes[1]
+    k = 3 - i - j
     # Parity: +1 when (i, j, k) is a cyclic permutation of (0, 1, 2).
     s = 1.0 if (j - i) % 3 == 1 else -1.0
-    sin_b = np.clip(s * matrix[..., i, k], -1.0, 1.0)
-    b = np.arcsin(sin_b)
-    a = np.arctan2(-s * matrix[..., j, k], matrix[..., k, k])
-    c = np.arctan2(-s * matrix[..., i, j], matrix[..., i, i])
-    # Gimbal lock: cos(b) ~ 0 makes a and c ill-defined separately; set c = 0 and recover a
-    # from M = R @ Rb(-b) = Ra(a), whose (k, j) entry is s * sin(a) and (j, j) entry cos(a).
-    locked = np.abs(sin_b) > 1.0 - 1e-12
+    proper = axes[2] == i
+    # The middle angle from row i, which Ri(a) leaves alone, as atan2 of its sine and cosine:
+    # arcsin/arccos of one entry would lose half the digits near gimbal lock.
+    if proper:  # R = Ri(a) Rj(b) Ri(c): row i = (cos b, sin b sin c, s sin b cos c) on (i, j, k)
+        sin_b = np.hypot(m[:, i, j], m[:, i, k])
+        b = np.arctan2(sin_b, m[:, i, i])
+        a = np.arctan2(m[:, j, i], -s * m[:, k, i])
+        locked = sin_b < _GIMBAL_LOCK
+    else:  # Tait-Bryan, R = Ri(a) Rj(b) Rk(c): row i = (cos b cos c, -s cos b sin c, s sin b)
+        cos_b = np.hypot(m[:, i, i], m[:, i, j])
+        b = np.arctan2(s * m[:, i, k], cos_b)
+        a = np.arctan2(-s * m[:, j, k], m[:, k, k])
+        locked = cos_b < _GIMBAL_LOCK
+    # The last angle from row j of the residual Ri(-a) @ R = Rj(b) @ Rl(c), which is row j of
+    # Rl(c): well conditioned even close to gimbal lock, where a itself is poorly determined.
+    ca, sa = np.cos(a)[:, None], np.sin(a)[:, None]
+    row_j = ca * m[:, j, :] + s * sa * m[:, k, :]
+    if proper:
+        c = np.arctan2(-s * row_j[:, k], row_j[:, j])
+    else:
+        c = np.arctan2(s * row_j[:, i], row_j[:, j])
+    # Gimbal lock: a and c are ill-defined separately; set c = 0 and recover a from
+    # M = R @ Rj(-b) = Ri(a), whose (k, j) entry is s * sin(a) and (j, j) entry cos(a).
+    # Setting c = 0 there changes the matrix by O(_GIMBAL_LOCK) at most.
     if np.any(locked):
-        m = matrix[locked] @ axis_rotation_matrix(order[1], -b[locked])
-        a[locked] = np.arctan2(s * m[..., k, j], m[..., j, j])
+        r = m[locked] @ axis_rotation_matrix(order[1], -b[locked])
+        a[locked] = np.arctan2(s * r[:, k, j], r[:, j, j])
         c[locked] = 0.0
-    return np.stack([a, b, c], axis=-1)
+    return np.stack([a, b, c], axis=-1).reshape(batch + (3,))
 
 
 def axis_angle_to_matrix(axis_angle: np.ndarray) -> np.ndarray:
@@ -149,8 +175,8 @@ def matrix_to_axis_angle(matrix: np.ndarray) -> np.ndarray:
 
     Near zero the axis comes from the antisymmetric part; near pi (where the antisymmetric part
     vanishes) it comes from the symmetric part ``(R + R^T) / 2 - cos(theta) I = (1 - cos theta) u u^T``,
-    whose largest column is
-    used, with its sign fixed by the antisymmetric part where that is still informative.
+    whose largest column is used, with its sign fixed by the antisymmetric part where that is still
+    informative.
 
     Parameters
     ----------
@@ -160,7 +186,7 @@ def matrix_to_axis_angle(matrix: np.ndarray) -> np.ndarray:
     -------
     ndarray of shape (..., 3)
     """
-    matrix = _check_matrix(matrix)
+    matrix = _check_shape(matrix, (3, 3), "matrix")
     trace = matrix[..., 0, 0] + matrix[..., 1, 1] + matrix[..., 2, 2]
     cos_t = np.clip((trace - 1.0) / 2.0, -1.0, 1.0)
     anti = np.stack(
@@ -205,8 +231,8 @@ def make_transform(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     -------
     ndarray of shape (..., 4, 4)
     """
-    rotation = np.asarray(rotation, dtype=np.float64)
-    translation = np.asarray(translation, dtype=np.float64)
+    rotation = _check_shape(rotation, (3, 3), "rotation")
+    translation = _check_shape(translation, (3,), "translation")
     batch = np.broadcast_shapes(rotation.shape[:-2], translation.shape[:-1])
     out = np.zeros(batch + (4, 4))
     out[..., :3, :3] = rotation
@@ -226,7 +252,7 @@ def invert_transform(transform: np.ndarray) -> np.ndarray:
     -------
     ndarray of shape (..., 4, 4)
     """
-    transform = np.asarray(transform, dtype=np.float64)
+    transform = _check_shape(transform, (4, 4), "transform")
     rot_t = np.swapaxes(transform[..., :3, :3], -1, -2)
     return make_transform(rot_t, -np.einsum("...ij,...j->...i", rot_t, transform[..., :3, 3]))
 
@@ -243,8 +269,8 @@ def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     -------
     ndarray of shape (..., 3)
     """
-    transform = np.asarray(transform, dtype=np.float64)
-    points = np.asarray(points, dtype=np.float64)
+    transform = _check_shape(transform, (4, 4), "transform")
+    points = _check_shape(points, (3,), "points")
     return np.einsum("...ij,...j->...i", transform[..., :3, :3], points) + transform[..., :3, 3]
 
 
@@ -259,14 +285,20 @@ def is_rotation_matrix(matrix: np.ndarray, tol: float = 1e-6) -> np.ndarray:
     -------
     ndarray of bool, shape (...)
     """
-    matrix = np.asarray(matrix, dtype=np.float64)
+    matrix = _check_shape(matrix, (3, 3), "matrix")
     gram = np.swapaxes(matrix, -1, -2) @ matrix
     ortho = np.all(np.abs(gram - np.eye(3)) <= tol, axis=(-1, -2))
     return ortho & (np.abs(np.linalg.det(matrix) - 1.0) <= tol)
 
 
 def _check_matrix(matrix: np.ndarray) -> np.ndarray:
-    matrix = np.asarray(matrix, dtype=np.float64)
-    if matrix.shape[-2:] != (3, 3):
-        raise ValueError(f"Invalid rotation matrix shape {matrix.shape}: expected (..., 3, 3).")
-    return matrix
+    return _check_shape(matrix, (3, 3), "rotation matrix")
+
+
+def _check_shape(array: np.ndarray, trailing: tuple[int, ...], name: str) -> np.ndarray:
+    """``array`` as float64, or a ValueError naming the parameter and its shape."""
+    array = np.asarray(array, dtype=np.float64)
+    if array.shape[array.ndim - len(trailing):] != trailing or array.ndim < len(trailing):
+        expected = "(..., " + ", ".join(map(str, trailing)) + ")"
+        raise ValueError(f"Invalid {name} shape {array.shape}: expected {expected}.")
+    return array

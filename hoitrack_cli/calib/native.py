@@ -40,9 +40,11 @@ def read_calibration(path: str | Path) -> Rig:
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise CalibrationError(f"{path}: cannot read calibration ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise CalibrationError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -65,8 +67,11 @@ def calibration_from_dict(data: object, source: str = "calibration") -> Rig:
     if not isinstance(cameras, dict) or not cameras:
         raise CalibrationError(f"{source}: 'cameras' must be a non-empty mapping of name -> camera")
     rig = {}
-    for name, entry in cameras.items():
-        rig[str(name)] = _camera_from_dict(str(name), entry, source)
+    for key, entry in cameras.items():
+        name = str(key)
+        if name in rig:  # e.g. YAML keys 0 and "0"
+            raise CalibrationError(f"{source}: camera name {name!r} appears twice")
+        rig[name] = _camera_from_dict(name, entry, source)
     return Rig(rig)
 
 
@@ -91,6 +96,8 @@ def _camera_from_dict(name: str, entry: object, source: str) -> Camera:
             raise CalibrationError(f"{where}.rvec: not numeric") from None
         if rvec.shape != (3,):
             raise CalibrationError(f"{where}.rvec: must have 3 values, got shape {rvec.shape}")
+        if not np.all(np.isfinite(rvec)):
+            raise CalibrationError(f"{where}.rvec: contains non-finite values")
         rotation = axis_angle_to_matrix(rvec)
     else:
         rotation = entry["R"]
@@ -122,5 +129,5 @@ def write_calibration(rig: Rig, path: str | Path) -> None:
     path = Path(path)
     text = yaml.safe_dump(calibration_to_dict(rig), sort_keys=False, default_flow_style=None, width=1000)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
+    tmp.write_text(text, encoding="utf-8")
     tmp.replace(path)
