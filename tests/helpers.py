@@ -1,0 +1,107 @@
+"""Test utilities: small synthetic capture folders written to disk.
+
+The cameras stand on a ring around the origin (world mm, Z up) and look at it, so every camera
+centre and viewing direction is known in closed form.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+from hoitrack_cli.calib.native import write_calibration
+from hoitrack_cli.camera import Camera, Rig
+
+RING_RADIUS_MM = 3000.0
+RING_HEIGHT_MM = 1500.0
+
+
+def look_at(center: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
+    """World-to-camera rotation of an OpenCV camera at ``center`` looking at ``target``.
+
+    Rows are the camera axes in world coordinates: x right, y down, z forward.
+
+    Returns
+    -------
+    ndarray of shape (3, 3)
+    """
+    forward = target - center
+    forward = forward / np.linalg.norm(forward)
+    right = np.cross(forward, up)
+    right = right / np.linalg.norm(right)
+    down = np.cross(forward, right)
+    return np.stack([right, down, forward])
+
+
+def ring_rig(n_cameras: int, size: tuple[int, int]) -> Rig:
+    """``n_cameras`` cameras ``cam0..`` evenly on a ring of radius 3 m at 1.5 m, looking at the origin."""
+    width, height = size
+    K = np.array([[1.2 * width, 0.0, (width - 1) / 2], [0.0, 1.2 * width, (height - 1) / 2], [0.0, 0.0, 1.0]])
+    cameras = {}
+    for i in range(n_cameras):
+        angle = 2 * np.pi * i / n_cameras
+        center = np.array([RING_RADIUS_MM * np.cos(angle), RING_RADIUS_MM * np.sin(angle), RING_HEIGHT_MM])
+        R = look_at(center, np.zeros(3))
+        cameras[f"cam{i}"] = Camera(f"cam{i}", size, K, np.zeros(5), R, -R @ center)
+    return Rig(cameras)
+
+
+def rectangle_mask(size: tuple[int, int], frame: int, scale: float = 0.5) -> np.ndarray:
+    """A uint8 0/255 mask of shape (H, W): a centred rectangle shifted one pixel per frame."""
+    width, height = size
+    mask = np.zeros((height, width), dtype=np.uint8)
+    w, h = max(1, int(width * scale / 2)), max(1, int(height * scale / 2))
+    x0, y0 = width // 2 - w // 2 + frame % 4, height // 2 - h // 2
+    mask[y0 : y0 + h, x0 : x0 + w] = 255
+    return mask
+
+
+def mask_path(root: Path, view: str, frame: int, kind: str = "silhouette", suffix: str = ".png") -> Path:
+    """``root/<view>/<kind>/<frame:06d><suffix>``."""
+    return Path(root) / view / kind / f"{frame:06d}{suffix}"
+
+
+def write_capture(
+    root: str | Path,
+    n_cameras: int = 3,
+    n_frames: int = 4,
+    size: tuple[int, int] = (64, 48),
+    with_object: bool = True,
+    meta: dict | None = None,
+) -> Rig:
+    """Write a valid capture folder.
+
+    Parameters
+    ----------
+    root : str or Path
+        Created if needed.
+    n_cameras, n_frames : int
+    size : tuple of int
+        ``(width, height)`` of every camera.
+    with_object : bool
+        Also write ``<view>/object/`` masks.
+    meta : dict, optional
+        Written as ``capture.yaml`` when given.
+
+    Returns
+    -------
+    Rig
+        The cameras written to ``calibration.yaml``.
+    """
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    rig = ring_rig(n_cameras, size)
+    write_calibration(rig, root / "calibration.yaml")
+    if meta is not None:
+        (root / "capture.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+    kinds = ["silhouette", "object"] if with_object else ["silhouette"]
+    for camera in rig:
+        for kind in kinds:
+            (root / camera.name / kind).mkdir(parents=True, exist_ok=True)
+            scale = 0.5 if kind == "silhouette" else 0.2
+            for frame in range(n_frames):
+                cv2.imwrite(str(mask_path(root, camera.name, frame, kind)), rectangle_mask(size, frame, scale))
+    return rig
