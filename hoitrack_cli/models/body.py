@@ -1,0 +1,80 @@
+"""The 40-parameter truncated-cone body of the CVPR paper (spec: ``specs/body40.yaml``).
+
+Root axes at the zero pose: x forward, y to the subject's left, z up; the root is the midpoint of
+the hip joints. At the zero pose the subject stands upright with the arms hanging at the sides,
+palms facing the thighs. See the spec file for every parameter's meaning and sign.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from .kinematic import KinematicModel, build_model, forward_kinematics, load_spec
+
+BODY40_SPEC_PATH = Path(__file__).with_name("specs") / "body40.yaml"
+
+
+@lru_cache(maxsize=1)
+def _body40_spec() -> dict:
+    return load_spec(BODY40_SPEC_PATH)
+
+
+def body_model(subject: dict | None = None) -> KinematicModel:
+    """The body40 model, with optional subject dimensions.
+
+    Parameters
+    ----------
+    subject : dict, optional
+        ``{"scale": float, "lengths": {segment: mm}, "radii": {segment: [r0, r1]}}``, any subset;
+        the form of ``capture.yaml``'s ``subject`` entry.
+    """
+    subject = dict(subject or {})
+    unknown = set(subject) - {"scale", "lengths", "radii"}
+    if unknown:
+        from ..errors import ModelSpecError
+
+        raise ModelSpecError(f"subject: unknown key(s) {sorted(unknown)} (expected scale, lengths, radii)")
+    return build_model(
+        _body40_spec(),
+        scale=float(subject.get("scale", 1.0)),
+        lengths=subject.get("lengths"),
+        radii=subject.get("radii"),
+    )
+
+
+BODY40_PARAM_NAMES: tuple[str, ...] = body_model().param_names
+"""The 40 parameter names in state order."""
+
+BODY40_PART_NAMES: tuple[str, ...] = tuple(body_model().segment_names[j] for j in body_model().rendered)
+"""The 15 rendered parts."""
+
+
+def standing_height(model: KinematicModel) -> float:
+    """Root height (mm) at which the zero pose stands with the soles on the ground plane."""
+    zero = np.zeros((1, model.n_params))
+    transforms = forward_kinematics(model, zero)
+    lowest = np.inf
+    for j in model.rendered:
+        z0, z1, r0, r1 = model.cones[j]
+        # The lowest point of a cone in the world: its axis end minus the radius along world z.
+        for z, r in ((z0, r0), (z1, r1)):
+            centre = transforms[0, j, :3, :3] @ [0.0, 0.0, z] + transforms[0, j, :3, 3]
+            axis = transforms[0, j, :3, 2]
+            lowest = min(lowest, centre[2] - r * np.sqrt(max(0.0, 1.0 - axis[2] ** 2)))
+    return -lowest
+
+
+def standing_pose(model: KinematicModel, position_xy=(0.0, 0.0), heading: float = 0.0) -> np.ndarray:
+    """The zero pose standing on the ground at ``position_xy`` (mm), facing ``heading`` (rad from +x).
+
+    Returns
+    -------
+    ndarray of shape (D,)
+    """
+    pose = np.zeros(model.n_params)
+    pose[model.root_translation] = [position_xy[0], position_xy[1], standing_height(model)]
+    pose[model.root_rotation[0]] = heading  # yaw is the first angle of the zyx root order
+    return pose
