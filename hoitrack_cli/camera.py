@@ -148,6 +148,39 @@ class Camera:
         return Camera(self.name, (width, height), K, self.dist.copy(), self.R.copy(), self.t.copy())
 
 
+def look_at_rotation(center: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """World-to-camera rotation of a camera at ``center`` looking at ``target``, image y down.
+
+    Returns
+    -------
+    ndarray of shape (3, 3)
+        Rows are the camera axes in world coordinates: x right, y down, z forward.
+    """
+    forward = np.asarray(target, dtype=np.float64) - np.asarray(center, dtype=np.float64)
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, np.asarray(up, dtype=np.float64))
+    norm = np.linalg.norm(right)
+    if norm < 1e-9:
+        raise ValueError("look_at_rotation: the viewing direction is parallel to 'up'")
+    right /= norm
+    return np.stack([right, np.cross(forward, right), forward])
+
+
+def camera_looking_at(
+    name: str,
+    size: tuple[int, int],
+    focal_px: float,
+    center: np.ndarray,
+    target: np.ndarray,
+    dist=(0.0, 0.0, 0.0, 0.0, 0.0),
+) -> Camera:
+    """A camera at ``center`` (world mm) aimed at ``target``, principal point at the image centre."""
+    width, height = size
+    K = [[focal_px, 0.0, (width - 1) / 2.0], [0.0, focal_px, (height - 1) / 2.0], [0.0, 0.0, 1.0]]
+    R = look_at_rotation(center, target)
+    return Camera(name, size, K, dist, R, -R @ np.asarray(center, dtype=np.float64))
+
+
 def distort_normalized(x: np.ndarray, y: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Apply the OpenCV ``(k1, k2, p1, p2, k3)`` model to normalised coordinates of any shape."""
     k1, k2, p1, p2, k3 = dist

@@ -11,6 +11,9 @@
 # per leg hip 3 + knee 1 + ankle 2. Mirrored axes ("-x") make each angle mean the same on both
 # sides: positive flexion is forward for shoulders and hips, positive knee flexion bends the knee,
 # positive abduction moves a limb away from the midline, positive twist is internal rotation.
+# The root angles are plain Euler angles about world-aligned axes: positive root_yaw turns the
+# subject to its left, positive root_pitch bends it forward (like torso_flex), and positive
+# root_roll tips it to its RIGHT (about +x), the opposite of torso_lateral and head_lateral.
 name: body40
 root:
   segment: pelvis
