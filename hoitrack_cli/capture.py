@@ -56,6 +56,7 @@ __all__ = [
     "inspect_capture",
     "read_capture_meta",
     "read_mask",
+    "write_mask",
     "image_size",
 ]
 
@@ -273,6 +274,47 @@ def read_mask(path: str | Path, size: tuple[int, int] | None = None) -> np.ndarr
         colour = image[..., : min(3, image.shape[2])] if image.shape[2] != 2 else image[..., :1]
         return np.any(colour != 0, axis=2)
     return image != 0
+
+
+def write_mask(path: str | Path, mask: np.ndarray) -> Path:
+    """Write a mask as an 8-bit single-channel PNG, 255 = foreground, 0 = background.
+
+    The bytes depend only on the mask (fixed PNG compression level, no metadata), so a capture
+    regenerated from the same masks is identical; :func:`read_mask` reads the mask back exactly.
+    Parent folders are created.
+
+    Parameters
+    ----------
+    path : str or Path
+        Usually ``<capture>/<camera>/silhouette/000000.png``.
+    mask : ndarray of shape (H, W)
+        bool (or any dtype: nonzero = foreground).
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ValueError
+        When ``mask`` is not two-dimensional or is empty.
+    CaptureError
+        When the file cannot be written.
+    """
+    path = Path(path)
+    mask = np.asarray(mask)
+    if mask.ndim != 2 or mask.size == 0:
+        raise ValueError(f"mask must have shape (H, W) with H, W > 0, got {mask.shape}")
+    image = np.where(mask != 0, np.uint8(255), np.uint8(0))
+    ok, encoded = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 6])
+    if not ok:
+        raise CaptureError(f"{path}: the mask could not be encoded as PNG")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(encoded.tobytes())
+    except OSError as exc:
+        raise CaptureError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    return path
 
 
 # --------------------------------------------------------------------------------------------
