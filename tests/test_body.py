@@ -102,7 +102,7 @@ def test_fifteen_rendered_parts(model):
 
 
 def test_point_names(model):
-    required = {"pelvis", "neck", "head_top", "l_grip", "r_grip"}
+    required = {"pelvis", "neck", "head_top", "l_palm", "r_palm"}
     for side in SIDES:
         required |= {f"{side}_{j}" for j in ("hip", "knee", "ankle", "shoulder", "elbow", "wrist", "collar", "toe")}
     assert required <= set(model.point_names)
