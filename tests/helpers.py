@@ -13,27 +13,39 @@ import numpy as np
 import yaml
 
 from hoitrack_cli.calib.native import write_calibration
-from hoitrack_cli.camera import Camera, Rig
+from hoitrack_cli.camera import Camera, Rig, look_at_rotation
 
 RING_RADIUS_MM = 3000.0
 RING_HEIGHT_MM = 1500.0
 
 
 def look_at(center: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
-    """World-to-camera rotation of an OpenCV camera at ``center`` looking at ``target``.
+    """World-to-camera rotation of an OpenCV camera at ``center`` looking at ``target`` (rows:
+    camera x right, y down, z forward in world coordinates), shape (3, 3)."""
+    return look_at_rotation(center, target, up)
 
-    Rows are the camera axes in world coordinates: x right, y down, z forward.
 
-    Returns
-    -------
-    ndarray of shape (3, 3)
-    """
-    forward = target - center
-    forward = forward / np.linalg.norm(forward)
-    right = np.cross(forward, up)
-    right = right / np.linalg.norm(right)
-    down = np.cross(forward, right)
-    return np.stack([right, down, forward])
+def make_camera(size, f, center, target, dist=np.zeros(5), name="cam", principal=None, up=(0.0, 0.0, 1.0)):
+    """A camera at ``center`` looking at ``target`` with focal ``f`` px (principal point at the image
+    centre unless given)."""
+    width, height = size
+    cx, cy = principal if principal is not None else ((width - 1) / 2, (height - 1) / 2)
+    K = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+    center = np.asarray(center, dtype=np.float64)
+    R = look_at(center, np.asarray(target, dtype=np.float64), np.asarray(up, dtype=np.float64))
+    return Camera(name, size, K, dist, R, -R @ center)
+
+
+def segment_transform(a, b):
+    """A part transform whose local z runs from world point ``a`` to ``b``; returns (T (4, 4), length)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    z = (b - a) / np.linalg.norm(b - a)
+    helper = np.array([0.3, 0.5, 0.7]) if abs(z @ [0.3, 0.5, 0.7]) < 0.8 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(z, helper)
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, a
+    return T, float(np.linalg.norm(b - a))
 
 
 def ring_rig(n_cameras: int, size: tuple[int, int]) -> Rig:

@@ -8,31 +8,13 @@ part is the nearest one, culling never changes a result, and the ground plane is
 import numpy as np
 import pytest
 
-from helpers import look_at
+from helpers import make_camera, segment_transform
 
 from hoitrack_cli import raycast
 from hoitrack_cli.camera import Camera
 from hoitrack_cli.raycast import ground_hits, nearest_hits, pixel_rays, ray_cone_entry
 
 
-def make_camera(size, f, center, target, dist=np.zeros(5), name="cam", up=(0.0, 0.0, 1.0)):
-    width, height = size
-    K = np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
-    center = np.asarray(center, dtype=np.float64)
-    R = look_at(center, np.asarray(target, dtype=np.float64), np.asarray(up, dtype=np.float64))
-    return Camera(name, size, K, dist, R, -R @ center)
-
-
-def segment_transform(a, b):
-    """A part transform whose local z runs from world point ``a`` to ``b``; returns (T, length)."""
-    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    z = (b - a) / np.linalg.norm(b - a)
-    helper = np.array([0.3, 0.5, 0.7]) if abs(z @ [0.3, 0.5, 0.7]) < 0.8 else np.array([1.0, 0.0, 0.0])
-    x = np.cross(z, helper)
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, a
-    return T, float(np.linalg.norm(b - a))
 
 
 def random_scene(rng, n_parts, size=(96, 72)):

@@ -10,7 +10,7 @@ import numba
 import numpy as np
 import pytest
 
-from helpers import look_at
+from helpers import make_camera, segment_transform
 from oracle import dense_masks, pixel_rays, ray_hits_cone
 
 from hoitrack_cli.camera import Camera
@@ -26,16 +26,6 @@ SUBJECT_CENTRE = np.array([0.0, 0.0, 900.0])  # roughly the middle of a standing
 
 # --- scene builders ----------------------------------------------------------------------------
 
-
-def make_camera(size, f, center, target, dist=np.zeros(5), name="cam", principal=None, up=(0.0, 0.0, 1.0)):
-    """A camera at ``center`` looking at ``target`` with focal ``f`` px (principal point at the image
-    centre unless given)."""
-    width, height = size
-    cx, cy = principal if principal is not None else ((width - 1) / 2, (height - 1) / 2)
-    K = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
-    center = np.asarray(center, dtype=np.float64)
-    R = look_at(center, np.asarray(target, dtype=np.float64), np.asarray(up, dtype=np.float64))
-    return Camera(name, size, K, dist, R, -R @ center)
 
 
 def moderate_distortion(rng, scale=1.0):
@@ -75,17 +65,6 @@ def body_parts(poses):
     """Part-to-world transforms (P, R, 4, 4) of the rendered body parts."""
     return forward_kinematics(BODY, poses)[:, BODY.rendered]
 
-
-def segment_transform(a, b):
-    """A part transform whose local z runs from world point ``a`` to ``b``; returns (T (4, 4), length)."""
-    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    z = (b - a) / np.linalg.norm(b - a)
-    helper = np.array([0.3, 0.5, 0.7]) if abs(z @ [0.3, 0.5, 0.7]) < 0.8 else np.array([1.0, 0.0, 0.0])
-    x = np.cross(z, helper)
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, a
-    return T, float(np.linalg.norm(b - a))
 
 
 def stick_parts(pose, length=1200.0, radius=15.0):
