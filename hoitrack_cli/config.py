@@ -47,7 +47,7 @@ from typing import Any, Literal, Union
 
 import yaml
 
-from .errors import ConfigError
+from .errors import ConfigError, HoitrackError
 
 __all__ = [
     "RunConfig",
@@ -277,22 +277,26 @@ def config_from_dict(data: dict, *, base_dir: str | Path = ".", source: str = "c
     return from_dict(RunConfig, data, base_dir=Path(base_dir), source=source)
 
 
-def read_yaml_mapping(path: Path) -> dict:
-    """Parse a YAML file whose top level is a mapping (an empty file is ``{}``)."""
+def read_yaml_mapping(path: Path, error: type[HoitrackError] = ConfigError, allow_empty: bool = True) -> dict:
+    """Parse a YAML file whose top level is a mapping (an empty file is ``{}`` if ``allow_empty``).
+
+    Every failure (unreadable, not UTF-8, not YAML, not a mapping) raises ``error`` naming the
+    file; readers of other YAML files (calibrations, model specs) pass their own error class.
+    """
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        raise error(f"{path}: cannot read ({exc.strerror or exc})") from None
     except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
+        raise error(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({_one_line(str(exc))})") from None
-    if data is None:
+        raise error(f"{path}: not valid YAML ({_one_line(str(exc))})") from None
+    if data is None and allow_empty:
         return {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping of keys at the top level, got {_describe(data)}")
+        raise error(f"{path}: expected a mapping of keys at the top level, got {_describe(data)}")
     return data
 
 

@@ -24,6 +24,7 @@ import numpy as np
 import yaml
 
 from ..camera import Camera, Rig
+from ..config import read_yaml_mapping
 from ..errors import CalibrationError
 from ..geometry import axis_angle_to_matrix
 
@@ -39,16 +40,7 @@ def read_calibration(path: str | Path) -> Rig:
         Naming the file, the camera and the key at fault.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise CalibrationError(f"{path}: cannot read calibration ({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:
-        raise CalibrationError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise CalibrationError(f"{path}: not valid YAML ({exc})") from None
+    data = read_yaml_mapping(path, CalibrationError, allow_empty=False)
     return calibration_from_dict(data, source=str(path))
 
 

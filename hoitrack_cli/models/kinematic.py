@@ -48,8 +48,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from ..config import read_yaml_mapping
 from ..errors import ModelSpecError
 from ..geometry import axis_rotation_matrix, euler_to_matrix
 
@@ -157,14 +157,7 @@ class KinematicModel:
 
 def load_spec(path: str | Path) -> dict:
     """Read a model spec from YAML."""
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ModelSpecError(f"{path}: cannot read model spec ({exc})") from None
-    if not isinstance(data, dict):
-        raise ModelSpecError(f"{path}: a model spec must be a mapping")
-    return data
+    return read_yaml_mapping(Path(path), ModelSpecError, allow_empty=False)
 
 
 def build_model(
