@@ -372,11 +372,13 @@ def _ruling(za, ra, zb, rb, c, s, inner, lx, ly, lz, n):
 
 
 @njit(cache=True, fastmath=True, nogil=True)
-def _scan_convex(pu, pv, start, stop, width, height, part, count, spans, owner):
+def _scan_convex(pu, pv, start, stop, width, height, part, count, spans, owner, join):
     """Bucket the pixel spans of the convex polygon pu/pv[start:stop] by row.
 
     The polygon is split at its top and bottom vertices into two chains, walked down row by row
-    (the classic scan conversion of a convex polygon). Returns the range of rows written.
+    (the classic scan conversion of a convex polygon). With ``join``, a span touching the row's
+    last span of the same part extends it (for parts scanned as several pieces). Returns the
+    range of rows written.
     """
     m = stop - start
     top = start
@@ -420,7 +422,7 @@ def _scan_convex(pu, pv, start, stop, width, height, part, count, spans, owner):
         # even when a thin part is scanned as many convex pieces. (Written inline: a numba call
         # taking the three arrays costs more than the rest of the row.)
         k = count[r]
-        if k > 0 and owner[r] == part and c0 <= spans[r, k - 1, 1] + 1 and c1 >= spans[r, k - 1, 0] - 1:
+        if join and k > 0 and owner[r] == part and c0 <= spans[r, k - 1, 1] + 1 and c1 >= spans[r, k - 1, 0] - 1:
             spans[r, k - 1, 0] = min(c0, spans[r, k - 1, 0])
             spans[r, k - 1, 1] = max(c1, spans[r, k - 1, 1])
         elif k < slots:
@@ -453,20 +455,20 @@ def _particle_spans(cam, width, height, T, cones, ring, lx, ly, lz, pu, pv, coun
         if not _project_outline(cam, T[part], lx, ly, lz, n, pu, pv):
             continue  # a part reaching behind the camera is dropped
         if inner == 0:  # one convex outline
-            row0, row1 = _scan_convex(pu, pv, 0, n_a + n_b, width, height, part, count, spans, owner)
+            row0, row1 = _scan_convex(pu, pv, 0, n_a + n_b, width, height, part, count, spans, owner, False)
             lo, hi = min(lo, row0), max(hi, row1)
             continue
         # Two nested end rings (inner < 0), or a bowed outline: its two end arcs, each closed by
         # its chord, then the strips between successive ruling samples, in order along the part.
         for first, last in ((0, n_a), (n_a, n_a + n_b)):
-            row0, row1 = _scan_convex(pu, pv, first, last, width, height, part, count, spans, owner)
+            row0, row1 = _scan_convex(pu, pv, first, last, width, height, part, count, spans, owner, True)
             lo, hi = min(lo, row0), max(hi, row1)
         for i in range(max(inner, -1) + 1):
             _copy_point(pu, pv, _ruling_index(i, 1, n_a, n_b, inner), quad)
             _copy_point(pu, pv, _ruling_index(i + 1, 1, n_a, n_b, inner), quad + 1)
             _copy_point(pu, pv, _ruling_index(i + 1, -1, n_a, n_b, inner), quad + 2)
             _copy_point(pu, pv, _ruling_index(i, -1, n_a, n_b, inner), quad + 3)
-            row0, row1 = _scan_convex(pu, pv, quad, quad + 4, width, height, part, count, spans, owner)
+            row0, row1 = _scan_convex(pu, pv, quad, quad + 4, width, height, part, count, spans, owner, True)
             lo, hi = min(lo, row0), max(hi, row1)
     return lo, hi
 
