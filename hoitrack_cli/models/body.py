@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ModelSpecError
 from .kinematic import KinematicModel, build_model, forward_kinematics, load_spec
 
 BODY40_SPEC_PATH = Path(__file__).with_name("specs") / "body40.yaml"
@@ -34,15 +35,15 @@ def body_model(subject: dict | None = None) -> KinematicModel:
     subject = dict(subject or {})
     unknown = set(subject) - {"scale", "lengths", "radii"}
     if unknown:
-        from ..errors import ModelSpecError
-
         raise ModelSpecError(f"subject: unknown key(s) {sorted(unknown)} (expected scale, lengths, radii)")
-    return build_model(
-        _body40_spec(),
-        scale=float(subject.get("scale", 1.0)),
-        lengths=subject.get("lengths"),
-        radii=subject.get("radii"),
-    )
+    for key in ("lengths", "radii"):
+        if not isinstance(subject.get(key) or {}, dict):
+            raise ModelSpecError(f"subject: {key} must be a mapping of segment names, got {subject[key]!r}")
+    try:
+        scale = float(subject.get("scale", 1.0))
+    except (TypeError, ValueError):
+        raise ModelSpecError(f"subject: scale must be a number, got {subject['scale']!r}") from None
+    return build_model(_body40_spec(), scale=scale, lengths=subject.get("lengths"), radii=subject.get("radii"))
 
 
 BODY40_PARAM_NAMES: tuple[str, ...] = body_model().param_names

@@ -27,6 +27,7 @@ Spec (a mapping, usually read from YAML)
           - {name: torso_flex, axis: y, limits_deg: [-30, 90]}   # axis: x, y, z, -x, -y or -z
     sites:                       # named points carried by a segment (hand grip, toe, head top)
       - {name: head_top, segment: head, along: 1.0}   # along: fraction of length on local z
+      - {name: l_palm, segment: l_hand, along: 0.45, surface: [0, 1]}  # on the cone surface
 
 Authoring offsets and frames in root axes at the zero pose keeps a mirrored limb easy to write;
 they are converted once, when the model is built, into parent-frame offsets and rest rotations.
@@ -308,7 +309,7 @@ def _build(name: str, spec: dict, segments: list) -> KinematicModel:
             # Root-axes quantities at the zero pose, expressed in the parent's frame.
             offsets[j] = frames_root[p].T @ offsets_root[j]
             rest[j] = frames_root[p].T @ frames_root[j]
-    site_names, site_segments, site_positions = _sites(name, spec.get("sites") or [], index, lengths)
+    site_names, site_segments, site_positions = _sites(name, spec.get("sites") or [], index, lengths, cones)
     if len(set(joints + site_names)) != len(joints) + len(site_names):
         # joint_positions rows are looked up by name: joints and sites share one namespace.
         raise ModelSpecError(f"model {name!r}: duplicate joint/site name(s) {_duplicates(joints + site_names)}")
@@ -349,7 +350,7 @@ def _duplicates(names) -> list:
     return dup
 
 
-def _sites(name, sites, index, lengths):
+def _sites(name, sites, index, lengths, cones):
     names, segs, positions = [], [], []
     for k, site in enumerate(sites):
         where = f"model {name!r}: sites[{k}]"
@@ -363,10 +364,27 @@ def _sites(name, sites, index, lengths):
                 f"{where}: along must be a fraction of the segment length, got {site.get('along')!r}"
             ) from None
         pos = np.array([0.0, 0.0, along * lengths[j]])
+        if "surface" in site:  # on the cone's surface, in this local direction, whatever the radii
+            pos += _surface_offset(where, site["surface"], pos[2], cones[j])
         names.append(str(site["name"]))
         segs.append(j)
         positions.append(pos + _vector(where, "offset", site.get("offset"), np.zeros(3)))
     return names, segs, positions
+
+
+def _surface_offset(where, direction, z, cone) -> np.ndarray:
+    """The offset from the axis at height z to the cone's surface along a local (x, y) direction."""
+    try:
+        d = np.array(direction, dtype=np.float64)
+    except (TypeError, ValueError):
+        d = np.zeros(0)
+    if d.shape != (2,) or not np.linalg.norm(d) > 0:
+        raise ModelSpecError(f"{where}: surface must be a non-zero local [x, y] direction, got {direction!r}")
+    z0, z1, r0, r1 = cone
+    if not np.isfinite(r0):
+        raise ModelSpecError(f"{where}: surface needs a rendered segment (one with radii)")
+    radius = r0 + (r1 - r0) * (z - z0) / (z1 - z0)
+    return np.append(radius * d / np.linalg.norm(d), 0.0)
 
 
 def _positive(where, key, value) -> float:

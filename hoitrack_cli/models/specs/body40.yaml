@@ -170,12 +170,12 @@ segments:
       - {name: r_ankle_adduct, axis: -x, limits_deg: [-30, 30]}
 sites:
   - {name: head_top, segment: head, along: 1.0}
-  # Palm centres, on the hand's surface (radius 33.5 mm at 0.45 of its length) on the palm side:
-  # at the zero pose the palms face the thighs, i.e. local +y for the left hand and -y for the
-  # right. A held stick touches the palm here, its axis one stick radius further along the
-  # palm normal (hoitrack_cli.contact); the hand cone and the stick then just touch.
-  - {name: l_palm, segment: l_hand, along: 0.45, offset: [0, 33.5, 0]}
-  - {name: r_palm, segment: r_hand, along: 0.45, offset: [0, -33.5, 0]}
+  # Palm centres, on the hand cone's surface at 0.45 of its length, on the palm side: at the
+  # zero pose the palms face the thighs, i.e. local +y for the left hand and -y for the right.
+  # A held stick touches the palm here, its axis one stick radius further along the palm
+  # normal (hoitrack_cli.contact); the hand cone and the stick then just touch.
+  - {name: l_palm, segment: l_hand, along: 0.45, surface: [0, 1]}
+  - {name: r_palm, segment: r_hand, along: 0.45, surface: [0, -1]}
   - {name: l_hand_tip, segment: l_hand, along: 1.0}
   - {name: r_hand_tip, segment: r_hand, along: 1.0}
   - {name: l_toe, segment: l_foot, along: 1.0}
