@@ -9,6 +9,7 @@ Commands are added one function each, below the "Commands" line, wrapped in :fun
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import logging
@@ -17,10 +18,11 @@ from pathlib import Path
 from typing import Any, Callable, Optional
 
 import typer
+from tqdm import tqdm
 
 from . import __version__
 from .capture import inspect_capture
-from .errors import HoitrackError, InputError
+from .errors import HoitrackError, InputError, ModelSpecError
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -92,6 +94,109 @@ def inspect_command(
         typer.echo(format_capture_report(report))
     if not report["ok"]:
         raise typer.Exit(EXIT_BAD_INPUT)
+
+
+@app.command("synth")
+@_command
+def synth_command(
+    scenario: str = typer.Argument(..., help="walk_stick, grasp or stick_trick.", show_default=False),
+    output: Path = typer.Option(..., "--output", "-o", help="The capture folder to write.", show_default=False),
+    seed: int = typer.Option(0, "--seed", help="Seeds the subject, the motion's sway and the mask noise."),
+    frames: Optional[int] = typer.Option(None, "--frames", help="Frames (default: 60 walk_stick, 41 otherwise)."),
+    cameras: int = typer.Option(8, "--cameras", help="Cameras on the ring."),
+    resolution: str = typer.Option("406x306", "--resolution", help="WIDTHxHEIGHT of the written images (the "
+                                   "sensors are 1624x1224; keep that aspect)."),
+    fps: float = typer.Option(30.0, "--fps", help="Frame rate (the paper's rig: 15 or 30)."),
+    noise: str = typer.Option("medium", "--noise", help="Segmentation noise: none, low, medium, high, or a factor "
+                              "of medium."),
+    layout_seed: Optional[int] = typer.Option(None, "--layout-seed", help="Seeds the camera layout (default: 0)."),
+    mocap: Optional[Path] = typer.Option(None, "--mocap", help="DeepMimic walk clip for walk_stick (default: "
+                                         "../shared/mocap/deepmimic/humanoid3d_walk.txt)."),
+    subject: Optional[Path] = typer.Option(None, "--subject", help="YAML of the subject's dimensions {scale, "
+                                           "lengths: {segment: mm}, radii: {segment: [r0, r1]}} (default: one "
+                                           "drawn from the seed, differing from the tracker's defaults)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output folder."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
+) -> None:
+    """Write a synthetic capture with ground truth: one of the paper's three sequences."""
+    from .capture_writer import write_synthetic_capture
+    from .config import read_yaml_mapping
+    from .models.body import body_model
+    from .synth import check_sequence, make_sequence, synthetic_rig
+    from .synth_masks import noise_from_level
+
+    size = _parse_resolution(resolution)
+    try:
+        noise_config = noise_from_level(noise)
+    except ValueError as exc:
+        raise InputError(f"--noise: {exc}") from None
+    if output.exists() and not overwrite:
+        raise InputError(f"{output} exists: pass --overwrite to replace it")
+    rig = synthetic_rig(cameras, size, 0 if layout_seed is None else layout_seed)
+    dimensions = None
+    if subject is not None:
+        dimensions = read_yaml_mapping(subject)
+        try:
+            body_model(dimensions)  # validates the keys and values, naming the bad one
+        except ModelSpecError as exc:
+            raise ModelSpecError(f"--subject {subject}: {exc}") from None
+    sequence = make_sequence(scenario, frames=frames, fps=fps, seed=seed, mocap=mocap, subject=dimensions)
+    checks = check_sequence(body_model(sequence.subject), sequence)
+    command = ["hoitrack", "synth", scenario, "-o", output.name, "--seed", str(seed), "--cameras", str(cameras),
+               "--resolution", f"{size[0]}x{size[1]}", "--fps", f"{fps:g}", "--noise", noise,
+               "--frames", str(sequence.n_frames), "--layout-seed", str(0 if layout_seed is None else layout_seed)]
+    if subject is not None:
+        command += ["--subject", subject.name]
+    attrs = {"scenario": scenario, "seed": seed, "noise": noise, "command": " ".join(command)}
+    with _progress(sequence.n_frames, f"synth {scenario}", quiet or as_json) as bar:
+        write_synthetic_capture(output, sequence, rig, noise_config, seed=seed, attrs=attrs, overwrite=overwrite,
+                                progress=lambda done, total: bar.update(1))
+    summary = {"capture": str(output), "scenario": scenario, "frames": sequence.n_frames, "views": rig.names,
+               "size": list(size), "seed": seed, "noise": noise, **checks}
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2))
+    elif not quiet:
+        typer.echo(f"wrote {output}: {sequence.n_frames} frames x {len(rig)} views at {size[0]}x{size[1]}; "
+                   f"contact within {max(checks['contact_surface_error_mm'].values()):.2f} mm of the stick surface, "
+                   f"stick-body clearance >= {checks['min_clearance_mm']:.1f} mm")
+
+
+@app.command("contact-sheet")
+@_command
+def contact_sheet_command(
+    captures: list[Path] = typer.Argument(..., help="Capture folders, one row each.", show_default=False),
+    output: Path = typer.Option(..., "--output", "-o", help="The PNG to write.", show_default=False),
+    views: Optional[str] = typer.Option(None, "--views", help="Comma-separated views (default: four spread "
+                                        "over the rig)."),
+    frame: Optional[int] = typer.Option(None, "--frame", help="Frame index (default: each capture's middle)."),
+    tile_width: int = typer.Option(300, "--tile-width", help="Width of each tile in pixels."),
+) -> None:
+    """Draw one frame of each capture in several views (silhouette grey, object red) as a PNG."""
+    from .capture import Capture
+    from .plots import contact_sheet, write_png
+
+    opened = [Capture.open(path) for path in captures]
+    names = [v.strip() for v in views.split(",")] if views else None
+    write_png(output, contact_sheet(opened, names, frame, tile_width))
+    typer.echo(f"wrote {output}")
+
+
+def _parse_resolution(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--resolution {text!r}: expected WIDTHxHEIGHT, e.g. 406x306") from None
+    if width <= 0 or height <= 0:
+        raise InputError(f"--resolution {text!r}: both sides must be positive")
+    return width, height
+
+
+@contextlib.contextmanager
+def _progress(total: int, description: str, disabled: bool):
+    """A tqdm bar on stderr (never on stdout, which scripts read)."""
+    with tqdm(total=total, desc=description, unit="frame", disable=disabled, file=sys.stderr, leave=False) as bar:
+        yield bar
 
 
 # --------------------------------------------------------------------------------------------

@@ -27,3 +27,7 @@ class CalibrationError(InputError):
 
 class ModelSpecError(ConfigError):
     """A kinematic model spec is invalid."""
+
+
+class SynthesisError(HoitrackError):
+    """A synthetic sequence could not be made to its own standard (CLI exit code 1)."""
