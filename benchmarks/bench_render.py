@@ -55,8 +55,9 @@ def make_particles(model_name: str, n: int, rng: np.random.Generator):
         noise = np.concatenate([rng.normal(0.0, 20.0, (n, 3)), rng.normal(0.0, 0.05, (n, 3))], axis=1)
     params = clamp_to_limits(model, base + noise)
     rendered = model.rendered
-    transforms = forward_kinematics(model, params)[:, rendered]
-    reference = forward_kinematics(model, base[None])[:, rendered]
+    # Contiguous, as the tracker hands them over (one array per layer, scored in every view).
+    transforms = np.ascontiguousarray(forward_kinematics(model, params)[:, rendered])
+    reference = np.ascontiguousarray(forward_kinematics(model, base[None])[:, rendered])
     return transforms, model.cones[rendered], reference
 
 

@@ -50,7 +50,7 @@ from numba import njit, prange
 
 from .camera import MIN_DEPTH_MM, Camera
 
-DEFAULT_RING_POINTS = 16
+DEFAULT_RING_POINTS = 12
 # Under lens distortion the image of a contour ruling bows. It is sampled every
 # max(RULING_STEP_PX, 4 x the part's image diameter) pixels, at most MAX_RULING_POINTS interior
 # samples: a chord's error grows with the square of its length and matters relative to the
@@ -254,8 +254,9 @@ def _project_outline(cam, T, lx, ly, lz, n, pu, pv):
         Z = m20 * lx[i] + m21 * ly[i] + m22 * lz[i] + b2
         if Z <= MIN_DEPTH_MM:
             return False
-        x = X / Z
-        y = Y / Z
+        inv_z = 1.0 / Z
+        x = X * inv_z
+        y = Y * inv_z
         r2 = x * x + y * y
         if r2 > fold_r2:  # beyond the distortion's fold: pull back onto it (distortion_fold_r2)
             shrink = np.sqrt(fold_r2 / r2)
@@ -331,7 +332,7 @@ def _outline_local(cam, T, z0, z1, r0, r1, ring, lx, ly, lz):
     ca, sa = cx / rho, cy / rho  # direction alpha of the camera around the axis
     cd = q / rho
     sd = np.sqrt(1.0 - cd * cd)
-    delta = np.arccos(cd)
+    delta = _fast_arccos(cd)  # only sets how many arc samples fit; the arc ends are exact
     cm, sm = ca * cd + sa * sd, sa * cd - ca * sd  # phi- = alpha - delta
     cp, sp = ca * cd - sa * sd, sa * cd + ca * sd  # phi+ = alpha + delta
     # End A (z0, cap normal -z): the outline arc runs where exactly one of cap and side faces the
@@ -345,6 +346,14 @@ def _outline_local(cam, T, z0, z1, r0, r1, ring, lx, ly, lz):
     n = _ruling(z0, r0, z1, r1, cp, sp, inner, lx, ly, lz, n)
     _ruling(z0, r0, z1, r1, cm, sm, inner, lx, ly, lz, n)
     return n_a, n - inner - n_a, inner
+
+
+@njit(cache=True, fastmath=True, nogil=True, inline="always")
+def _fast_arccos(x):
+    """arccos to within 7e-5 rad (Abramowitz & Stegun 4.4.45), for x in [-1, 1]."""
+    a = np.abs(x)
+    r = np.sqrt(1.0 - a) * (1.5707288 + a * (-0.2121144 + a * (0.0742610 - 0.0187293 * a)))
+    return r if x >= 0.0 else np.pi - r
 
 
 @njit(cache=True, fastmath=True, nogil=True)
@@ -393,24 +402,37 @@ def _scan_convex(pu, pv, start, stop, width, height, part, count, spans, owner, 
     if row0 > row1 or m < 3:
         return height, -1
     # Neighbours with explicit wrap-around: an integer modulo costs more than the rest of a step.
+    # The chains' state lives in scalars (the x on each chain steps by its slope per row): numba
+    # cannot prove the span stores leave pu/pv alone, so array reads here would be redone per row.
     fa = top  # forward chain edge fa -> fb
     fb = fa + 1 if fa + 1 < stop else start
     ba = top  # backward chain edge ba -> bb
     bb = ba - 1 if ba > start else stop - 1
+    f_next, b_next = pv[fb], pv[bb]
     f_slope = _edge_slope(pu, pv, fa, fb)
     b_slope = _edge_slope(pu, pv, ba, bb)
+    f_x = pu[fa] + (row0 - pv[fa]) * f_slope
+    b_x = pu[ba] + (row0 - pv[ba]) * b_slope
     slots = spans.shape[1]
     for r in range(row0, row1 + 1):
-        while pv[fb] <= r and fb != bottom:
-            fa = fb
-            fb = fa + 1 if fa + 1 < stop else start
+        if f_next <= r and fb != bottom:
+            while f_next <= r and fb != bottom:
+                fa = fb
+                fb = fa + 1 if fa + 1 < stop else start
+                f_next = pv[fb]
             f_slope = _edge_slope(pu, pv, fa, fb)
-        while pv[bb] <= r and bb != bottom:
-            ba = bb
-            bb = ba - 1 if ba > start else stop - 1
+            f_x = pu[fa] + (r - pv[fa]) * f_slope
+        if b_next <= r and bb != bottom:
+            while b_next <= r and bb != bottom:
+                ba = bb
+                bb = ba - 1 if ba > start else stop - 1
+                b_next = pv[bb]
             b_slope = _edge_slope(pu, pv, ba, bb)
-        xf = pu[fa] + (r - pv[fa]) * f_slope
-        xb = pu[ba] + (r - pv[ba]) * b_slope
+            b_x = pu[ba] + (r - pv[ba]) * b_slope
+        xf = f_x
+        xb = b_x
+        f_x += f_slope
+        b_x += b_slope
         if xf > xb:
             xf, xb = xb, xf
         c0 = max(0, int(np.ceil(xf)))
@@ -536,8 +558,13 @@ def _overlap_kernel(cam, width, height, transforms, cones, ring, prefix, inter_o
                 if n == 0:
                     continue
                 count[r] = 0
-                if n > 1:
-                    _sort_row(spans, r, n)
+                a = spans[r, 0, 0]
+                b = spans[r, 0, 1]
+                if n == 1:  # the common case: one part in the row
+                    area += b - a + 1
+                    inter += np.int64(prefix[r, b + 1]) - np.int64(prefix[r, a])
+                    continue
+                _sort_row(spans, r, n)
                 a = spans[r, 0, 0]
                 b = spans[r, 0, 1]
                 for i in range(1, n + 1):
