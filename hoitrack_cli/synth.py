@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .camera import Camera, Rig, camera_looking_at
+from .camera import Rig, camera_looking_at
 from .contact import hand_contact_points, palm_geometry, stick_axis_points, stick_body_clearance
 from .errors import InputError, SynthesisError
 from .geometry import euler_to_matrix, make_transform, matrix_to_euler

@@ -30,7 +30,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hoitrack_cli.errors import InputError
-from hoitrack_cli.geometry import axis_rotation_matrix, euler_to_matrix, matrix_to_euler
+from hoitrack_cli.geometry import euler_to_matrix, matrix_to_euler
 from hoitrack_cli.models.body import body_model
 from hoitrack_cli.models.kinematic import forward_kinematics, joint_positions, within_limits
 from hoitrack_cli.mocap import (
