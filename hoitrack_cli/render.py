@@ -42,6 +42,7 @@ over the cores with ``prange``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numba
@@ -102,13 +103,14 @@ def camera_vector(camera: Camera) -> np.ndarray:
     distortion coefficient is non-zero.
     """
     K = camera.K
-    extra = [distortion_fold_r2(camera.dist), float(np.any(camera.dist != 0.0))]
+    extra = [distortion_fold_r2(tuple(camera.dist)), float(np.any(camera.dist != 0.0))]
     return np.concatenate(
         [[K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]], camera.dist, camera.R.ravel(), camera.t, camera.center, extra]
     )
 
 
-def distortion_fold_r2(dist: np.ndarray) -> float:
+@functools.lru_cache(maxsize=256)  # a rig has a few lenses; np.roots costs ~20 us a call
+def distortion_fold_r2(dist: tuple[float, ...]) -> float:
     """Squared normalised radius where the radial distortion folds back, or inf.
 
     The distorted radius ``r (1 + k1 r^2 + k2 r^4 + k3 r^6)`` stops increasing where its derivative
@@ -329,8 +331,9 @@ def _outline_local(cam, T, z0, z1, r0, r1, ring, lx, ly, lz):
         # No contour ruling: the camera looks down the axis and one end disc hides the other.
         n_a = _ring(z0, r0, ring, lx, ly, lz, 0)
         return n_a, _ring(z1, r1, ring, lx, ly, lz, n_a) - n_a, -1
-    ca, sa = cx / rho, cy / rho  # direction alpha of the camera around the axis
-    cd = q / rho
+    inv_rho = 1.0 / rho
+    ca, sa = cx * inv_rho, cy * inv_rho  # direction alpha of the camera around the axis
+    cd = q * inv_rho
     sd = np.sqrt(1.0 - cd * cd)
     delta = _fast_arccos(cd)  # only sets how many arc samples fit; the arc ends are exact
     cm, sm = ca * cd + sa * sd, sa * cd - ca * sd  # phi- = alpha - delta
@@ -360,13 +363,17 @@ def _fast_arccos(x):
 def _ruling_points(cam, cx, cy, cz, z0, z1, r_max):
     """Interior samples for each contour ruling: none without distortion (a ruling is then a
     straight image line); with distortion enough to follow its bowed image (see RULING_STEP_PX),
-    from the part's length and width seen from its nearer end (upper bounds)."""
+    from the part's length and width seen from its nearest possible point (upper bounds)."""
     if cam[26] == 0.0:
         return 0
-    near = max(1.0, min(np.sqrt(cx * cx + cy * cy + (cz - z0) ** 2), np.sqrt(cx * cx + cy * cy + (cz - z1) ** 2)))
+    # No point of the part is nearer than its centre's distance less half its length.
+    half = 0.5 * (z1 - z0)
+    dz = cz - (z0 + half)
+    near = max(1.0, np.sqrt(cx * cx + cy * cy + dz * dz) - half)
     focal = max(cam[0], cam[3])
     step = max(RULING_STEP_PX, 4.0 * focal * 2.0 * r_max / near)
-    return min(MAX_RULING_POINTS, int(focal * (z1 - z0) / near / step))
+    pieces = int(focal * (z1 - z0) / near / step)  # chords of at least one step each
+    return min(MAX_RULING_POINTS, max(0, pieces - 1))
 
 
 @njit(cache=True, fastmath=True, nogil=True)
@@ -381,13 +388,12 @@ def _ruling(za, ra, zb, rb, c, s, inner, lx, ly, lz, n):
 
 
 @njit(cache=True, fastmath=True, nogil=True)
-def _scan_convex(pu, pv, start, stop, width, height, part, count, spans, owner, join):
+def _scan_convex(pu, pv, start, stop, width, height, count, spans, join):
     """Bucket the pixel spans of the convex polygon pu/pv[start:stop] by row.
 
     The polygon is split at its top and bottom vertices into two chains, walked down row by row
     (the classic scan conversion of a convex polygon). With ``join``, a span touching the row's
-    last span of the same part extends it (for parts scanned as several pieces). Returns the
-    range of rows written.
+    last span extends it (for parts scanned as several pieces). Returns the range of rows written.
     """
     m = stop - start
     top = start
@@ -439,19 +445,18 @@ def _scan_convex(pu, pv, start, stop, width, height, part, count, spans, owner, 
         c1 = min(width - 1, int(np.floor(xb)))
         if c0 > c1:
             continue
-        # Add span [c0, c1] to row r. A span touching the row's last one from the same part
-        # extends it: a part's pieces arrive in order along it, so its spans in a row stay few
-        # even when a thin part is scanned as many convex pieces. (Written inline: a numba call
-        # taking the three arrays costs more than the rest of the row.)
+        # Add span [c0, c1] to row r. With ``join`` a span touching the row's last one extends
+        # it (the union is unchanged): a part's pieces arrive in order along it, so its spans in
+        # a row stay few even when a thin part is scanned as many convex pieces. (Written
+        # inline: a numba call taking the arrays costs more than the rest of the row.)
         k = count[r]
-        if join and k > 0 and owner[r] == part and c0 <= spans[r, k - 1, 1] + 1 and c1 >= spans[r, k - 1, 0] - 1:
+        if join and k > 0 and c0 <= spans[r, k - 1, 1] + 1 and c1 >= spans[r, k - 1, 0] - 1:
             spans[r, k - 1, 0] = min(c0, spans[r, k - 1, 0])
             spans[r, k - 1, 1] = max(c1, spans[r, k - 1, 1])
         elif k < slots:
             spans[r, k, 0] = c0
             spans[r, k, 1] = c1
             count[r] = k + 1
-            owner[r] = part
         else:  # out of slots (pathological overlap): widen the last span rather than lose coverage
             spans[r, k - 1, 0] = min(c0, spans[r, k - 1, 0])
             spans[r, k - 1, 1] = max(c1, spans[r, k - 1, 1])
@@ -465,7 +470,7 @@ def _edge_slope(pu, pv, a, b):
 
 
 @njit(cache=True, fastmath=True, nogil=True)
-def _particle_spans(cam, width, height, T, cones, ring, lx, ly, lz, pu, pv, count, spans, owner):
+def _particle_spans(cam, width, height, T, cones, ring, lx, ly, lz, pu, pv, count, spans):
     """Bucket the pixel spans of every part of one particle by row; returns the touched row range."""
     lo = height
     hi = -1
@@ -477,20 +482,20 @@ def _particle_spans(cam, width, height, T, cones, ring, lx, ly, lz, pu, pv, coun
         if not _project_outline(cam, T[part], lx, ly, lz, n, pu, pv):
             continue  # a part reaching behind the camera is dropped
         if inner == 0:  # one convex outline
-            row0, row1 = _scan_convex(pu, pv, 0, n_a + n_b, width, height, part, count, spans, owner, False)
+            row0, row1 = _scan_convex(pu, pv, 0, n_a + n_b, width, height, count, spans, False)
             lo, hi = min(lo, row0), max(hi, row1)
             continue
         # Two nested end rings (inner < 0), or a bowed outline: its two end arcs, each closed by
         # its chord, then the strips between successive ruling samples, in order along the part.
         for first, last in ((0, n_a), (n_a, n_a + n_b)):
-            row0, row1 = _scan_convex(pu, pv, first, last, width, height, part, count, spans, owner, True)
+            row0, row1 = _scan_convex(pu, pv, first, last, width, height, count, spans, True)
             lo, hi = min(lo, row0), max(hi, row1)
         for i in range(max(inner, -1) + 1):
             _copy_point(pu, pv, _ruling_index(i, 1, n_a, n_b, inner), quad)
             _copy_point(pu, pv, _ruling_index(i + 1, 1, n_a, n_b, inner), quad + 1)
             _copy_point(pu, pv, _ruling_index(i + 1, -1, n_a, n_b, inner), quad + 2)
             _copy_point(pu, pv, _ruling_index(i, -1, n_a, n_b, inner), quad + 3)
-            row0, row1 = _scan_convex(pu, pv, quad, quad + 4, width, height, part, count, spans, owner, True)
+            row0, row1 = _scan_convex(pu, pv, quad, quad + 4, width, height, count, spans, True)
             lo, hi = min(lo, row0), max(hi, row1)
     return lo, hi
 
@@ -539,18 +544,17 @@ def _scratch(ring, height, n_parts):
     count = np.zeros(height, dtype=np.int32)
     # A part gives one span a row, two for nested rings or a bowed outline crossed twice; slack.
     spans = np.empty((height, 4 * n_parts, 2), dtype=np.int32)
-    owner = np.empty(height, dtype=np.int32)
-    return lx, ly, lz, pu, pv, count, spans, owner
+    return lx, ly, lz, pu, pv, count, spans
 
 
 @njit(cache=True, parallel=True, fastmath=True, nogil=True)
 def _overlap_kernel(cam, width, height, transforms, cones, ring, prefix, inter_out, area_out, n_chunks):
     n_particles = transforms.shape[0]
     for chunk in prange(n_chunks):
-        lx, ly, lz, pu, pv, count, spans, owner = _scratch(ring, height, cones.shape[0])
+        lx, ly, lz, pu, pv, count, spans = _scratch(ring, height, cones.shape[0])
         for p in range(chunk * n_particles // n_chunks, (chunk + 1) * n_particles // n_chunks):
             lo, hi = _particle_spans(cam, width, height, transforms[p], cones, ring,
-                                     lx, ly, lz, pu, pv, count, spans, owner)
+                                     lx, ly, lz, pu, pv, count, spans)
             inter = 0
             area = 0
             for r in range(lo, hi + 1):
@@ -561,6 +565,19 @@ def _overlap_kernel(cam, width, height, transforms, cones, ring, prefix, inter_o
                 a = spans[r, 0, 0]
                 b = spans[r, 0, 1]
                 if n == 1:  # the common case: one part in the row
+                    area += b - a + 1
+                    inter += np.int64(prefix[r, b + 1]) - np.int64(prefix[r, a])
+                    continue
+                if n == 2:  # the next most common (two legs, an arm beside the trunk): no sort
+                    a2 = spans[r, 1, 0]
+                    b2 = spans[r, 1, 1]
+                    if a2 < a:
+                        a, b, a2, b2 = a2, b2, a, b
+                    if a2 <= b + 1:  # overlapping or adjacent: one span
+                        b = max(b, b2)
+                    else:
+                        area += b2 - a2 + 1
+                        inter += np.int64(prefix[r, b2 + 1]) - np.int64(prefix[r, a2])
                     area += b - a + 1
                     inter += np.int64(prefix[r, b + 1]) - np.int64(prefix[r, a])
                     continue
@@ -584,10 +601,10 @@ def _overlap_kernel(cam, width, height, transforms, cones, ring, prefix, inter_o
 def _mask_kernel(cam, width, height, transforms, cones, ring, masks, n_chunks):
     n_particles = transforms.shape[0]
     for chunk in prange(n_chunks):
-        lx, ly, lz, pu, pv, count, spans, owner = _scratch(ring, height, cones.shape[0])
+        lx, ly, lz, pu, pv, count, spans = _scratch(ring, height, cones.shape[0])
         for p in range(chunk * n_particles // n_chunks, (chunk + 1) * n_particles // n_chunks):
             lo, hi = _particle_spans(cam, width, height, transforms[p], cones, ring,
-                                     lx, ly, lz, pu, pv, count, spans, owner)
+                                     lx, ly, lz, pu, pv, count, spans)
             for r in range(lo, hi + 1):
                 for i in range(count[r]):
                     for c in range(spans[r, i, 0], spans[r, i, 1] + 1):
