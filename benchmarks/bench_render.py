@@ -10,9 +10,9 @@ numpy over all particles, not timed), so the ratio is a lower bound of the kerne
 
 Usage::
 
-    python benchmarks/bench_render.py [--particles 500] [--repeats 7]
+    python benchmarks/bench_render.py [--particles 500] [--rounds 9] [--repeats 5]
 
-Prints a table, then ``name: value`` lines (medians over repeats) for scripts, among them
+Prints a table, then ``name: value`` lines (medians over rounds) for scripts, among them
 ``body_640x480_evals_per_s`` and ``body_640x480_ratio_vs_opencv``.
 """
 
@@ -94,8 +94,8 @@ def opencv_counts(shape, polygons, observed_u8):
     return inter, area
 
 
-def median_rate(fn, n_evals: int, repeats: int) -> float:
-    fn()  # warm up (compiles the kernel on a first run without a cache)
+def rate(fn, n_evals: int, repeats: int) -> float:
+    """Evaluations per second of ``fn`` (``n_evals`` per call), the median of ``repeats`` calls."""
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -104,10 +104,46 @@ def median_rate(fn, n_evals: int, repeats: int) -> float:
     return n_evals / float(np.median(times))
 
 
+def measure_case(camera, model_name, n_particles, rounds, repeats, rng):
+    """Kernel and baseline rates of one case, alternated round by round.
+
+    The machine is shared and noisy: alternating the two in rounds exposes both to the same
+    disturbances, and the per-round ratio is much steadier than either rate alone. Returns the
+    medians over rounds of the kernel rate, the baseline rate and their ratio, and the median
+    relative difference of the rendered areas.
+    """
+    transforms, cones, reference = make_particles(model_name, n_particles, rng)
+    observed_mask = render_masks(camera, reference, cones)[0]
+    observed_mask = cv2.dilate(observed_mask.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    observed = ObservedMask.from_mask(observed_mask)
+    polygons = outline_polygons(camera, transforms, cones, DEFAULT_RING_POINTS)
+    observed_u8 = observed_mask.astype(np.uint8) * 255
+    n_base = min(n_particles, 100)  # the baseline is slow; a subset gives its rate
+
+    def kernel():
+        return overlap_counts(camera, transforms, cones, observed)
+
+    def baseline():
+        return opencv_counts(observed_mask.shape, polygons[:n_base], observed_u8)
+
+    kernel()  # compiles the kernel on a first run without a cache
+    kernel_rates, base_rates = [], []
+    for _ in range(rounds):
+        kernel_rates.append(rate(kernel, n_particles, repeats))
+        base_rates.append(rate(baseline, n_base, 1))
+    ratios = np.array(kernel_rates) / np.array(base_rates)
+    # Agreement check: both renderers must see about the same silhouettes.
+    _, area_k = overlap_counts(camera, transforms[:n_base], cones, observed)
+    _, area_b = baseline()
+    area_rel = float(np.median(np.abs(area_k - area_b) / np.maximum(area_b, 1)))
+    return float(np.median(kernel_rates)), float(np.median(base_rates)), float(np.median(ratios)), area_rel, cones.shape[0]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--particles", type=int, default=500, help="particles per call (the paper's object filter: 500)")
-    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--rounds", type=int, default=9, help="alternating kernel/baseline rounds (medians are reported)")
+    parser.add_argument("--repeats", type=int, default=5, help="kernel calls per round")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
@@ -118,30 +154,17 @@ def main() -> None:
         focal = size[0] / (2.0 * np.tan(np.deg2rad(FOV_DEG) / 2.0))
         camera = camera_looking_at("bench", size, focal, CAMERA_CENTER, TARGET, dist=(-0.08, 0.02, 0.0, 0.0, 0.0))
         for model_name in ("body", "stick"):
-            transforms, cones, reference = make_particles(model_name, args.particles, rng)
-            observed_mask = render_masks(camera, reference, cones)[0]
-            observed_mask = cv2.dilate(observed_mask.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
-            observed = ObservedMask.from_mask(observed_mask)
-            kernel_rate = median_rate(lambda: overlap_counts(camera, transforms, cones, observed), args.particles,
-                                      args.repeats)
-            polygons = outline_polygons(camera, transforms, cones, DEFAULT_RING_POINTS)
-            observed_u8 = observed_mask.astype(np.uint8) * 255
-            n_base = min(args.particles, 200)  # the baseline is slow; a subset gives its rate
-            base_rate = median_rate(lambda: opencv_counts(observed_mask.shape, polygons[:n_base], observed_u8), n_base,
-                                    max(3, args.repeats // 2))
-            # Agreement check: both renderers must see about the same silhouettes.
-            inter_k, area_k = overlap_counts(camera, transforms[:n_base], cones, observed)
-            _, area_b = opencv_counts(observed_mask.shape, polygons[:n_base], observed_u8)
-            area_rel = float(np.median(np.abs(area_k - area_b) / np.maximum(area_b, 1)))
+            kernel_rate, base_rate, ratio, area_rel, parts = measure_case(
+                camera, model_name, args.particles, args.rounds, args.repeats, rng)
             key = f"{model_name}_{res_name}"
             figures[f"{key}_evals_per_s"] = kernel_rate
             figures[f"{key}_opencv_evals_per_s"] = base_rate
-            figures[f"{key}_ratio_vs_opencv"] = kernel_rate / base_rate
+            figures[f"{key}_ratio_vs_opencv"] = ratio
             figures[f"{key}_area_rel_diff_vs_opencv"] = area_rel
-            rows.append((key, cones.shape[0], kernel_rate, base_rate, kernel_rate / base_rate, area_rel))
+            rows.append((key, parts, kernel_rate, base_rate, ratio, area_rel))
 
     print(f"# bench_render: {platform.processor() or platform.machine()}, numba threads {numba.get_num_threads()}, "
-          f"P={args.particles}, ring_points={DEFAULT_RING_POINTS}, median of {args.repeats}")
+          f"P={args.particles}, ring_points={DEFAULT_RING_POINTS}, medians of {args.rounds} rounds")
     print(f"{'case':<20}{'parts':>6}{'kernel evals/s':>16}{'opencv evals/s':>16}{'ratio':>8}{'area diff':>11}")
     for key, parts, k, b, ratio, diff in rows:
         print(f"{key:<20}{parts:>6}{k:>16,.0f}{b:>16,.0f}{ratio:>8.1f}{diff:>10.1%}")

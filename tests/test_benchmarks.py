@@ -24,7 +24,7 @@ def _figures(output: str) -> dict[str, float]:
 
 def test_bench_render_prints_named_figures():
     result = subprocess.run(
-        [sys.executable, str(BENCHMARKS / "bench_render.py"), "--particles", "20", "--repeats", "1"],
+        [sys.executable, str(BENCHMARKS / "bench_render.py"), "--particles", "20", "--rounds", "1", "--repeats", "1"],
         capture_output=True, text=True, timeout=600, check=True,
     )
     figures = _figures(result.stdout)
