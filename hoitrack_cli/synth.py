@@ -40,10 +40,10 @@ import numpy as np
 from .camera import Rig, camera_looking_at
 from .contact import hand_contact_points, palm_geometry, stick_axis_points, stick_body_clearance
 from .errors import InputError, SynthesisError
-from .geometry import euler_to_matrix, make_transform, matrix_to_euler
+from .geometry import euler_to_matrix, matrix_to_euler
 from .models.body import body_model, standing_height
 from .models.kinematic import KinematicModel, clamp_to_limits, forward_kinematics, joint_positions
-from .models.stick import STICK_PARAM_NAMES, stick_model
+from .models.stick import STICK_PARAM_NAMES, stick_model, stick_pose_to_matrix
 from .synth_masks import ComposedMasks, NoiseConfig, compose_masks
 
 SCENARIOS = ("walk_stick", "grasp", "stick_trick")
@@ -331,12 +331,6 @@ def stick_pose_from_axis(centre: np.ndarray, direction: np.ndarray) -> np.ndarra
     return np.concatenate([centre, [azimuth, tilt, 0.0]])
 
 
-def stick_matrix(poses: np.ndarray) -> np.ndarray:
-    """Stick pose(s) (..., 6) to object-to-world transforms (..., 4, 4)."""
-    poses = np.asarray(poses, dtype=np.float64)
-    return make_transform(euler_to_matrix(poses[..., 3:], "zyz"), poses[..., :3])
-
-
 def follow_stick(
     model: KinematicModel,
     poses: np.ndarray,
@@ -417,7 +411,7 @@ def grasp(model: KinematicModel, n: int, rng: np.random.Generator, stick_length:
     yaw = np.deg2rad(-15.0) * travel
     directions = np.stack([-np.sin(yaw), np.cos(yaw), np.full(n, 0.05)], axis=1)
     stick = np.array([stick_pose_from_axis(c, d) for c, d in zip(centres, directions)])
-    matrices = stick_matrix(stick)
+    matrices = stick_pose_to_matrix(stick)
     contact = np.full((n, 2), np.nan)
     contact[:, 1] = -230.0  # rho: the right hand on the right part of the stick
     contact[grasp_frame:, 0] = 230.0  # lambda: the left hand from the grasp on
@@ -450,7 +444,7 @@ def stick_trick(model: KinematicModel, n: int, rng: np.random.Generator, stick_l
     }
     centres = _keyframe_path(keys, n)
     stick = np.array([stick_pose_from_axis(c, [0.0, 1.0, 0.0]) for c in centres])
-    matrices = stick_matrix(stick)
+    matrices = stick_pose_to_matrix(stick)
     contact = np.full((n, 2), np.nan)
     contact[:, 0], contact[:, 1] = 430.0, -430.0  # a wide grip, one hand each side
 
@@ -539,7 +533,7 @@ def check_sequence(model: KinematicModel, sequence: SynthSequence) -> dict:
         stick-body clearance over frames, hands in contact excluded (they touch by design).
     """
     transforms = forward_kinematics(model, sequence.body_poses)
-    matrices = stick_matrix(sequence.stick_poses)
+    matrices = stick_pose_to_matrix(sequence.stick_poses)
     rendered = model.rendered
     clearance = stick_body_clearance(transforms[:, rendered], model.cones[rendered], matrices,
                                      sequence.stick_length, sequence.stick_radius)
@@ -669,7 +663,7 @@ def render_frame(
     points = joint_positions(model, transforms)[0]
     feet = np.array([(points[model.point_index(f"{s}_ankle")] + points[model.point_index(f"{s}_toe")])[:2] / 2.0
                      for s in "lr"])
-    matrix = stick_matrix(sequence.stick_poses[frame])[None]
+    matrix = stick_pose_to_matrix(sequence.stick_poses[frame])[None]
     rng = np.random.default_rng([seed, frame])
     return {
         camera.name: compose_masks(camera, body, model.cones[model.rendered], matrix, stick.cones, feet, noise, rng)
@@ -689,6 +683,6 @@ def groundtruth_arrays(sequence: SynthSequence) -> dict:
         "joint_names": model.point_names,
         "object_pose": sequence.stick_poses,
         "object_param_names": STICK_PARAM_NAMES,
-        "object_matrix": stick_matrix(sequence.stick_poses),
+        "object_matrix": stick_pose_to_matrix(sequence.stick_poses),
         "contact": sequence.contact,
     }

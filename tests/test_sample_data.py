@@ -38,7 +38,7 @@ from hoitrack_cli.cli import app
 from hoitrack_cli.models.body import BODY40_PARAM_NAMES, body_model
 from hoitrack_cli.models.kinematic import forward_kinematics, joint_positions
 from hoitrack_cli.results import read_groundtruth
-from hoitrack_cli.synth import stick_matrix
+from hoitrack_cli.models.stick import stick_pose_to_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_data"
@@ -199,7 +199,7 @@ def test_groundtruth_names_and_consistency(name: str) -> None:
     model = body_model(yaml.safe_load(gt.attrs["subject"]))
     np.testing.assert_allclose(joint_positions(model, forward_kinematics(model, gt.human_pose)), gt.joints,
                                atol=1e-6)
-    np.testing.assert_allclose(gt.object_matrix, stick_matrix(gt.object_pose), atol=1e-9)
+    np.testing.assert_allclose(gt.object_matrix, stick_pose_to_matrix(gt.object_pose), atol=1e-9)
     # contact schedules of the scenarios
     left, right = np.isfinite(gt.contact).T
     assert right.all()

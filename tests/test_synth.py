@@ -32,6 +32,7 @@ from hoitrack_cli.errors import InputError
 from hoitrack_cli.models.body import body_model, standing_pose
 from hoitrack_cli.models.kinematic import forward_kinematics, joint_positions, within_limits
 from hoitrack_cli.mocap import frame_to_frame_std, read_deepmimic, retarget_to_body40
+from hoitrack_cli.models.stick import stick_pose_to_matrix
 from hoitrack_cli.synth import (
     ARM_DOFS,
     DEFAULT_FRAMES,
@@ -42,7 +43,6 @@ from hoitrack_cli.synth import (
     render_frame,
     solve_grip,
     standing_sway,
-    stick_matrix,
     synthetic_rig,
 )
 from hoitrack_cli.synth_masks import noise_from_level
@@ -70,7 +70,7 @@ class Truth:
         self.model = body_model(sequence.subject)
         self.transforms = forward_kinematics(self.model, sequence.body_poses)
         self.points = joint_positions(self.model, self.transforms)
-        self.matrices = stick_matrix(sequence.stick_poses)
+        self.matrices = stick_pose_to_matrix(sequence.stick_poses)
 
     def point(self, name: str) -> np.ndarray:
         return self.points[:, self.model.point_index(name)]

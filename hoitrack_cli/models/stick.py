@@ -12,6 +12,9 @@ Contact points (lambda, rho of Eq. 4) are positions along local z, mm.
 
 from __future__ import annotations
 
+import numpy as np
+
+from ..geometry import euler_to_matrix, make_transform
 from .kinematic import KinematicModel, build_model
 
 STICK_PARAM_NAMES = ("x", "y", "z", "azimuth", "tilt", "roll")
@@ -36,3 +39,10 @@ def stick_model(length_mm: float = 1200.0, radius_mm: float = 15.0) -> Kinematic
         ],
     }
     return build_model(spec)
+
+
+def stick_pose_to_matrix(poses: np.ndarray) -> np.ndarray:
+    """Stick pose(s) ``(x, y, z, azimuth, tilt, roll)`` of shape (..., 6) to object-to-world
+    transforms (..., 4, 4): the same as the model's forward kinematics, without the batch rules."""
+    poses = np.asarray(poses, dtype=np.float64)
+    return make_transform(euler_to_matrix(poses[..., 3:], "zyz"), poses[..., :3])
