@@ -182,6 +182,85 @@ def contact_sheet_command(
     typer.echo(f"wrote {output}")
 
 
+@app.command("learn-motion")
+@_command
+def learn_motion_command(
+    clips: list[Path] = typer.Argument(..., help="Motion-capture clips (DeepMimic .txt/.json, BVH .bvh).",
+                                       show_default=False),
+    output: Path = typer.Option(..., "--output", "-o", help="The motion-model YAML to write.", show_default=False),
+    clip_format: str = typer.Option("auto", "--format", help="auto (by extension: .bvh = bvh, .txt/.json = "
+                                    "deepmimic), deepmimic or bvh."),
+    bvh_units: str = typer.Option("cm", "--bvh-units", help="Length unit of BVH files: cm, mm, m or in."),
+    fps: float = typer.Option(30.0, "--fps", help="Frame rate to learn at (the std is per frame of it)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output file."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
+) -> None:
+    """Learn the diagonal motion noise C of Eq. 2 (body40) from mocap clips and write it as YAML."""
+    import shlex
+
+    from .mocap import UNITS_MM, read_bvh, read_deepmimic, retarget_to_body40
+    from .motion import clip_increments, group_summary, learn_motion_model, motion_model_to_dict, write_motion_model
+
+    if clip_format not in ("auto", "deepmimic", "bvh"):
+        raise InputError(f"--format {clip_format!r}: expected auto, deepmimic or bvh")
+    if bvh_units not in UNITS_MM:
+        raise InputError(f"--bvh-units {bvh_units!r}: expected one of {', '.join(UNITS_MM)}")
+    if not fps > 0:
+        raise InputError(f"--fps {fps:g}: must be > 0")
+    if output.exists() and not overwrite:
+        raise InputError(f"{output} exists: pass --overwrite to replace it")
+    formats = []
+    for path in clips:
+        kind = clip_format
+        if kind == "auto":
+            kind = {".bvh": "bvh", ".txt": "deepmimic", ".json": "deepmimic"}.get(path.suffix.lower(), "")
+            if not kind:
+                raise InputError(f"{path}: cannot tell the format from the extension {path.suffix!r}: pass "
+                                 "--format deepmimic or --format bvh")
+        formats.append(kind)
+    poses_list, rates = [], []
+    for path, kind in zip(clips, formats):
+        clip = read_bvh(path, units=bvh_units) if kind == "bvh" else read_deepmimic(path)
+        poses, report = retarget_to_body40(clip)
+        if report.unmapped:
+            logging.getLogger(__name__).info("%s: no source joint for %s (those DOFs do not move in it)",
+                                             path, ", ".join(report.unmapped))  # fmt: skip
+        try:
+            clip_increments(poses, clip.fps, fps, str(path))  # checked here to name the file
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+        poses_list.append(poses)
+        rates.append(clip.fps)
+    try:
+        model = learn_motion_model(poses_list, rates, [p.stem for p in clips], target_fps=fps)
+    except ValueError as exc:
+        raise InputError(f"learn-motion: {exc}") from None
+
+    command = ["hoitrack", "learn-motion", *map(str, clips), "-o", str(output)]
+    if clip_format != "auto":
+        command += ["--format", clip_format]
+    if "bvh" in formats:
+        command += ["--bvh-units", bvh_units]
+    command += ["--fps", f"{fps:g}"] + (["--overwrite"] if overwrite else [])
+    header = (f"body40 motion model: Eq. 2 of Kjellstrom et al. 2010, alpha_t = alpha_(t-1) + nu, nu ~ N(0, C),\n"
+              f"C diagonal. std: sqrt(C) per frame at fps, degrees (_deg) and mm (_mm); at another rate f it is\n"
+              f"std * sqrt(fps / f). floored: parameters that move in no clip (their std is the floor rule's).\n"
+              f"command: {shlex.join(command)}")  # fmt: skip
+    write_motion_model(output, model, header=header, overwrite=overwrite)
+    groups = group_summary(model)
+    if as_json:
+        typer.echo(json.dumps({"output": str(output), "fps": model.fps, "clips": motion_model_to_dict(model)["clips"],
+                               "floored": list(model.floored), "groups": groups}, indent=2))  # fmt: skip
+        return
+    frames = sum(model.clip_frames)
+    typer.echo(f"wrote {output}: {len(clips)} clip(s), {frames} frames, std per frame at {fps:g} fps")
+    width = max(len(g["group"]) for g in groups)
+    for g in groups:
+        values = f"{g['min']:.2f}" if abs(g["max"] - g["min"]) < 5e-3 else f"{g['min']:.2f}-{g['max']:.2f}"
+        floored = "  (floored)" if g["floored"] else ""
+        typer.echo(f"  {g['group'].ljust(width)}  {values:>11} {g['unit']}{floored}")
+
+
 def _parse_resolution(text: str) -> tuple[int, int]:
     try:
         width, height = (int(v) for v in text.lower().split("x"))
