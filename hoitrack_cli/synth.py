@@ -44,6 +44,7 @@ from .geometry import euler_to_matrix, matrix_to_euler
 from .models.body import body_model, standing_height
 from .models.kinematic import KinematicModel, clamp_to_limits, forward_kinematics, joint_positions
 from .models.stick import STICK_PARAM_NAMES, stick_model, stick_pose_to_matrix
+from .optimise import levenberg_marquardt
 from .synth_masks import ComposedMasks, NoiseConfig, compose_masks
 
 SCENARIOS = ("walk_stick", "grasp", "stick_trick")
@@ -242,28 +243,10 @@ def _grip_starts(model: KinematicModel, pose: np.ndarray, dofs: np.ndarray):
 
 
 def _levenberg_marquardt(model, pose, dofs, residuals, iterations) -> tuple[np.ndarray, float]:
-    damping, eps = 1e-2, 1e-5
-    current = residuals(pose[None])[0]
-    for _ in range(iterations):
-        probes = np.repeat(pose[None], len(dofs), axis=0)
-        probes[np.arange(len(dofs)), dofs] += eps
-        jac = (residuals(probes) - current).T / eps  # (n_res, n_dofs)
-        jtj = jac.T @ jac
-        step = np.linalg.solve(jtj + damping * np.diag(np.diag(jtj) + 1e-9), -jac.T @ current)
-        trial = pose.copy()
-        trial[dofs] += step
-        trial = clamp_to_limits(model, trial[None])[0]
-        trial_res = residuals(trial[None])[0]
-        if trial_res @ trial_res < current @ current:
-            pose, current = trial, trial_res
-            damping = max(damping / 3.0, 1e-7)
-            if np.linalg.norm(step) < 1e-8:
-                break
-        else:
-            damping *= 4.0
-            if damping > 1e8:
-                break
-    return pose, float(current @ current)
+    # The plain clipped step (no active set): the sequences in sample_data/ were made with it.
+    result = levenberg_marquardt(residuals, pose, dofs, model.limits[:, 0], model.limits[:, 1], iterations,
+                                 active_set=False)
+    return result.x, result.cost
 
 
 # --------------------------------------------------------------------------------------------
