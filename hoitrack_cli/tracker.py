@@ -1,9 +1,14 @@
 """The tracking pipeline of the CVPR paper (Section 5): first the object, then the human.
 
-This module holds the **object stage** so far: the stick tracked with an annealed particle filter
-on all selected views against the object masks, Eq. 3 averaged over views (see
-:mod:`hoitrack_cli.likelihood`). The human stage (one view, contact states, Eq. 4-6) builds on
-it in issue 4.
+Two stages, each a function over a sequence of frames:
+
+- :func:`track_object`: the stick tracked with an annealed particle filter on all selected views
+  against the object masks, Eq. 3 averaged over views (see :mod:`hoitrack_cli.likelihood`);
+- :func:`track_human`: the body on one view, the contact points lambda, rho in the state, Eq. 4
+  propagation and the Eq. 5-6 constraints by rejection sampling
+  (:func:`hoitrack_cli.contact.constrained_proposal`); without object context, the baseline.
+
+The run over a capture (config, held-out error of Eq. 7, results file, CLI) is issue 4's.
 
 Pure computation: observed masks come in as :class:`~hoitrack_cli.render.ObservedMask` per view,
 progress goes out through a callback; the CLI and the results writer do the files.
@@ -18,7 +23,9 @@ import numpy as np
 
 from .apf import AnnealingSchedule, anneal
 from .camera import Camera
+from .contact import constrained_proposal, contact_probability
 from .likelihood import silhouette_errors
+from .models.kinematic import forward_kinematics
 from .models.stick import STICK_ROLL_INDEX, stick_model, stick_pose_to_matrix
 from .render import DEFAULT_RING_POINTS, ObservedMask
 
@@ -121,3 +128,151 @@ def track_object(
         if progress is not None:
             progress(index, frame)
     return results
+
+
+# --------------------------------------------------------------------------------------------
+# The human stage: one view, contact states in the state (Section 4.2)
+
+
+@dataclass(frozen=True)
+class HumanSettings:
+    """The human filter: the paper's 100 particles and 10 layers on one view.
+
+    ``object_context=False`` is the paper's baseline: the same filter without contact states,
+    constraints or interpenetration tests.
+    """
+
+    particles: int = 100
+    layers: int = 10
+    object_context: bool = True
+    p_letgo: float = 0.01
+    threshold_mm: float = 100.0
+    slide_sigma_mm: float = 10.0
+    ring_points: int = DEFAULT_RING_POINTS
+
+
+@dataclass(frozen=True)
+class HumanFrame:
+    """The human filter's answer for one frame.
+
+    Attributes
+    ----------
+    pose : ndarray of shape (D,)
+        Weighted-mean body parameters.
+    contact : ndarray of shape (2,)
+        lambda, rho (mm): the weighted mean over the particles in contact, for a hand whose
+        contact probability exceeds 0.5; NaN otherwise.
+    contact_prob : ndarray of shape (2,)
+    ess : float
+    rejections : int
+        Samples rejected by the constraints over the frame's layers.
+    at_bound : int
+        Particle draws that hit the rejection bound (the frame is then flagged).
+    error : float
+        1 - IoU of the estimate in the tracking view.
+    """
+
+    pose: np.ndarray
+    contact: np.ndarray
+    contact_prob: np.ndarray
+    ess: float
+    rejections: int
+    at_bound: int
+    error: float
+
+
+def human_error_function(model, camera: Camera, observed: ObservedMask,
+                         ring_points: int = DEFAULT_RING_POINTS) -> Callable[[np.ndarray], np.ndarray]:
+    """Eq. 3's ``1 - IoU`` of the body silhouette in the tracking view, for particles (P, D + 2) -> (P,).
+
+    The stick is not rendered with the body: as in the paper's experiments (Section 5), the thin
+    stick barely changes the silhouette, so the likelihood uses the body alone.
+    """
+    rendered = model.rendered
+    cones = model.cones[rendered]
+
+    def errors(particles: np.ndarray) -> np.ndarray:
+        transforms = np.ascontiguousarray(forward_kinematics(model, particles[:, : model.n_params])[:, rendered])
+        return silhouette_errors([camera], [observed], transforms, cones, ring_points)[:, 0]
+
+    return errors
+
+
+def track_human(
+    model,
+    camera: Camera,
+    frames: Iterable[ObservedMask],
+    stick_matrices: Iterable[np.ndarray | None],
+    initial_pose: np.ndarray,
+    initial_contact: np.ndarray,
+    motion_std: np.ndarray,
+    stick_length: float,
+    stick_radius: float,
+    rng: np.random.Generator,
+    settings: HumanSettings = HumanSettings(),
+    progress: Callable[[int, HumanFrame], None] | None = None,
+) -> list[HumanFrame]:
+    """Track the body on one view, with the tracked stick as context (Sections 3-4).
+
+    Parameters
+    ----------
+    model : KinematicModel
+        The tracker's body model (body40 with the capture's subject dimensions).
+    camera : Camera
+        The single tracking view.
+    frames : iterable of ObservedMask
+        The tracking view's silhouettes.
+    stick_matrices : iterable of (4, 4) arrays
+        The object stage's stick transform per frame (ignored without object context).
+    initial_pose : ndarray of shape (D,)
+    initial_contact : ndarray of shape (2,)
+        lambda, rho at the first frame (NaN = no contact), as the paper initialises the true
+        contact state.
+    motion_std : ndarray of shape (D,)
+        Eq. 2's per-frame std (the motion model at the capture's frame rate).
+    """
+    dim = model.n_params
+    half = stick_length / 2.0
+    std = np.concatenate([np.asarray(motion_std, dtype=np.float64), [0.0, 0.0]])
+    limits = np.concatenate([model.limits, [[-half, half], [-half, half]]])
+    contact = np.asarray(initial_contact, dtype=np.float64) if settings.object_context else np.full(2, np.nan)
+    state = np.concatenate([np.asarray(initial_pose, dtype=np.float64), contact])
+    particles = np.repeat(state[None], settings.particles, axis=0)
+    schedule = AnnealingSchedule(layers=settings.layers)
+    weights = None
+    results = []
+    proposal = None
+    for index, (observed, stick) in enumerate(zip(frames, stick_matrices)):
+        if not settings.object_context:
+            stick = None
+        if proposal is None:  # built on the first frame, which supplies the first stick pose
+            proposal = _human_proposal(model, stick, stick_length, stick_radius, settings)
+        proposal.start_frame(stick)
+        error_fn = human_error_function(model, camera, observed, settings.ring_points)
+        result = anneal(particles, std, error_fn, schedule, rng, weights=weights, limits=limits, propose=proposal)
+        particles, weights = result.particles, result.weights
+        frame = _human_estimate(particles, weights, dim, result, proposal, error_fn)
+        results.append(frame)
+        if progress is not None:
+            progress(index, frame)
+    return results
+
+
+def _human_proposal(model, stick, stick_length, stick_radius, settings: HumanSettings):
+    if not settings.object_context:
+        return constrained_proposal(model, None, None, None, object_context=False)
+    return constrained_proposal(model, stick, stick_length, stick_radius, p_letgo=settings.p_letgo,
+                                threshold_mm=settings.threshold_mm, slide_sigma_mm=settings.slide_sigma_mm)
+
+
+def _human_estimate(particles, weights, dim, result, proposal, error_fn) -> HumanFrame:
+    pose = np.average(particles[:, :dim], axis=0, weights=weights)
+    prob = contact_probability(particles[:, dim:], weights)
+    contact = np.full(2, np.nan)
+    for k in range(2):
+        held = np.isfinite(particles[:, dim + k])
+        if prob[k] > 0.5:
+            contact[k] = np.average(particles[held, dim + k], weights=weights[held])
+    error = float(error_fn(np.concatenate([pose, contact])[None])[0])
+    stats = proposal.stats
+    return HumanFrame(pose, contact, prob, float(result.ess[-1]), int(stats.rejections), int(stats.at_bound), error)

@@ -57,3 +57,44 @@ def test_roll_gets_no_motion_noise():
         ObjectSettings(motion_std=np.array([25.0, 25.0, 25.0, 0.08, 0.08, 0.01]))
     with pytest.raises(ValueError, match="6 non-negative"):
         ObjectSettings(motion_std=np.array([25.0, 25.0, 25.0, 0.08, -0.08, 0.0]))
+
+
+# --- the human stage --------------------------------------------------------------------------
+
+
+def _track_human(name: str, object_context: bool, seed: int = 0):
+    from hoitrack_cli.models.body import body_model
+    from hoitrack_cli.models.kinematic import forward_kinematics, joint_positions
+    from hoitrack_cli.motion import read_motion_model
+    from hoitrack_cli.tracker import HumanSettings, track_human
+
+    capture = Capture.open(SAMPLE / name)
+    truth = read_groundtruth(SAMPLE / name / "groundtruth.h5")
+    # The tracker's body: default proportions at the capture's stature scale (not the subject's).
+    model = body_model({"scale": capture.meta.subject["scale"]})
+    motion = read_motion_model(Path(__file__).resolve().parents[1] / "configs" / "motion_body40.yaml")
+    frames = [ObservedMask.from_mask(capture.silhouette("cam0", f)) for f in range(capture.frame_count)]
+    track = track_human(model, capture.camera("cam0"), frames, truth.object_matrix, truth.human_pose[0],
+                        truth.contact[0], motion.std_at(capture.meta.fps), 1200.0, 15.0,
+                        np.random.default_rng(seed), HumanSettings(object_context=object_context))
+    joints = joint_positions(model, forward_kinematics(model, np.array([f.pose for f in track])))
+    n = model.n_segments  # the joints, not the sites (the subject's sites sit elsewhere)
+    error = np.linalg.norm(joints[:, :n] - truth.joints[:, :n], axis=-1).mean(axis=1)
+    return track, truth, error
+
+
+def test_grasp_contact_states_and_object_context_helps():
+    # The paper's Section 5.2 on the synthetic grasp, tracked on cam0 from the true first pose and
+    # contact state, with the true stick poses as the object stage's output. Measured (seed 0):
+    # the left hand's state is right on all 41 frames, the grasp detected at index 10 (no lag);
+    # mean 3D joint error 69 mm with object context against 109 mm for the baseline.
+    track, truth, error = _track_human("grasp", object_context=True)
+    _, _, baseline_error = _track_human("grasp", object_context=False)
+    in_contact = np.isfinite(truth.contact)
+    estimated = np.array([f.contact_prob > 0.5 for f in track])
+    assert (estimated == in_contact).all(axis=1).mean() >= 0.95
+    detected = int(np.argmax(estimated[:, 0]))
+    assert abs(detected - 10) <= 2
+    assert error.mean() < baseline_error.mean()
+    held = [f for f in track if np.isfinite(f.contact[1])]
+    assert held and all(-600.0 <= f.contact[1] <= 600.0 for f in held)  # rho stays on the stick
