@@ -141,7 +141,7 @@ def test_write_is_atomic_and_leaves_no_temporary_files(tmp_path, monkeypatch):
     # A failure while filling the file leaves the old file untouched and no temporary behind.
     def broken(*args, **kwargs):
         raise RuntimeError("disk full")
-    monkeypatch.setattr(results, "_write_dataset", broken)
+    monkeypatch.setattr(results.groundtruth, "_write_dataset", broken)  # where write_groundtruth looks it up
     with pytest.raises(RuntimeError, match="disk full"):
         write_groundtruth(target, **sample(seed=3))
     assert target.read_bytes() == before
