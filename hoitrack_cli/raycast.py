@@ -43,6 +43,7 @@ import cv2
 import numpy as np
 
 from .camera import Camera, distort_normalized
+from .models.kinematic import check_cones
 
 __all__ = ["pixel_rays", "ray_cone_entry", "nearest_hits", "ground_hits", "MAX_ROUND_TRIP_PX"]
 
@@ -263,10 +264,9 @@ def _check_parts(transforms, cones) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"transforms must have shape (R, 4, 4), got {transforms.shape}")
     if cones.shape != (transforms.shape[0], 4):
         raise ValueError(f"cones must have shape (R, 4) = ({transforms.shape[0]}, 4), got {cones.shape}")
-    if not (np.all(np.isfinite(transforms)) and np.all(np.isfinite(cones))):
-        raise ValueError("transforms and cones must be finite")
-    if np.any(cones[:, 1] <= cones[:, 0]) or np.any(cones[:, 2:] < 0):
-        raise ValueError("cones must be (z0, z1, r0, r1) with z0 < z1 and non-negative radii")
+    if not np.all(np.isfinite(transforms)):
+        raise ValueError("transforms must be finite")
+    check_cones(cones)
     return transforms, cones
 
 

@@ -50,6 +50,7 @@ import numpy as np
 from numba import njit, prange
 
 from .camera import MIN_DEPTH_MM, Camera
+from .models.kinematic import check_cones
 
 DEFAULT_RING_POINTS = 12
 # Under lens distortion the image of a contour ruling bows. It is sampled every
@@ -148,10 +149,7 @@ def _check_inputs(transforms: np.ndarray, cones: np.ndarray) -> tuple[np.ndarray
         raise ValueError(f"Invalid transforms shape {transforms.shape}: expected (P, R, 4, 4).")
     if cones.ndim != 2 or cones.shape[1] != 4 or cones.shape[0] != transforms.shape[1]:
         raise ValueError(f"Invalid cones shape {cones.shape}: expected ({transforms.shape[1]}, 4).")
-    if not np.all(np.isfinite(cones)):
-        raise ValueError("cones must be finite (pass only rendered parts)")
-    if np.any(cones[:, 1] <= cones[:, 0]) or np.any(cones[:, 2:] < 0.0):
-        raise ValueError("cones must have z0 < z1 and radii >= 0 (columns z0, z1, r0, r1)")
+    check_cones(cones)
     return transforms, cones
 
 

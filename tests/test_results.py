@@ -214,12 +214,12 @@ def test_bad_input_raises_value_error_naming_the_argument(tmp_path, change, matc
 def test_write_dataset_helper_is_generic(tmp_path):
     # The tracker's writer will append to empty, resizable datasets with a given chunk size.
     def fill(f):
-        results._write_dataset(f, "baseline/eval/error_per_view", np.zeros((0, 3)), {"views": ["a", "b", "c"]},
+        results.schema._write_dataset(f, "baseline/eval/error_per_view", np.zeros((0, 3)), {"views": ["a", "b", "c"]},
                                chunk_frames=16)
-        results._write_dataset(f, "human/status", np.zeros(4, dtype=np.int8))
-        results._write_dataset(f, "scalar", np.float64(2.5))
+        results.schema._write_dataset(f, "human/status", np.zeros(4, dtype=np.int8))
+        results.schema._write_dataset(f, "scalar", np.float64(2.5))
 
-    path = results._atomic_write(tmp_path / "r.h5", fill)
+    path = results.schema._atomic_write(tmp_path / "r.h5", fill)
     with h5py.File(path, "a") as f:
         dataset = f["baseline/eval/error_per_view"]
         assert dataset.chunks == (16, 3) and dataset.maxshape == (None, 3)
@@ -228,4 +228,4 @@ def test_write_dataset_helper_is_generic(tmp_path):
         assert list(dataset.attrs["views"]) == ["a", "b", "c"]
         assert f["human/status"].dtype == np.int8 and f["scalar"][()] == 2.5
     with pytest.raises(ValueError, match="numeric"):
-        results._atomic_write(tmp_path / "s.h5", lambda f: results._write_dataset(f, "x", np.array(["a"])))
+        results.schema._atomic_write(tmp_path / "s.h5", lambda f: results.schema._write_dataset(f, "x", np.array(["a"])))

@@ -503,6 +503,15 @@ def joint_positions(model: KinematicModel, transforms: np.ndarray) -> np.ndarray
     return np.concatenate([origins, sites], axis=1)
 
 
+def check_cones(cones: np.ndarray) -> None:
+    """Raise ValueError unless every row of ``cones`` (R, 4) is a finite ``(z0, z1, r0, r1)``
+    with ``z0 < z1`` and non-negative radii (the rendered parts' rows of ``model.cones``)."""
+    if not np.all(np.isfinite(cones)):
+        raise ValueError("cones must be finite (pass only rendered parts)")
+    if np.any(cones[:, 1] <= cones[:, 0]) or np.any(cones[:, 2:] < 0.0):
+        raise ValueError("cones must have z0 < z1 and radii >= 0 (columns z0, z1, r0, r1)")
+
+
 def clamp_to_limits(model: KinematicModel, params: np.ndarray) -> np.ndarray:
     """Parameters clipped into the joint limits.
 
