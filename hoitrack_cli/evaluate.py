@@ -384,6 +384,10 @@ class Evaluation:
         Tracked stick against the truth: centre (mm), axis direction (degrees).
     results : Results
         The file read.
+    truth_error : ndarray of shape (F,), or None
+        Eq. 7 of the *ground-truth* pose (and stick) on the same views and masks: the floor the
+        masks' segmentation noise and the model's shape leave to any tracker (None without both
+        a capture and a ground truth of the tracker's model).
     """
 
     path: Path
@@ -398,6 +402,7 @@ class Evaluation:
     object_centre_error: np.ndarray | None
     object_axis_error: np.ndarray | None
     results: Any = None
+    truth_error: np.ndarray | None = None
 
     @property
     def main(self) -> RunEvaluation:
@@ -413,6 +418,7 @@ class Evaluation:
             file, label, complete, frames, first_frame, last_frame, capture, groundtruth,
             views                       the views Eq. 7 averages
             object: {centre_error_mm: {mean, median}, axis_error_deg: {mean, median}} or null
+            groundtruth_eq7: {mean, mean_from_frame_20} or null   Eq. 7 of the true pose: the floor
             runs: {object_context: RUN, baseline: RUN (when the file has one)}
 
         where RUN is::
@@ -433,6 +439,9 @@ class Evaluation:
                                        "median": _median(self.object_centre_error)},
                    "axis_error_deg": {"mean": _mean(self.object_axis_error),
                                       "median": _median(self.object_axis_error)}}
+        floor = None
+        if self.truth_error is not None:
+            floor = {"mean": _mean(self.truth_error), "mean_from_frame_20": _mean(self.truth_error[frames >= FROM_FRAME])}
         return {
             "file": str(self.path),
             "label": self.label,
@@ -444,6 +453,7 @@ class Evaluation:
             "groundtruth": None if self.groundtruth is None else str(self.groundtruth),
             "views": list(self.views),
             "object": obj,
+            "groundtruth_eq7": floor,
             "runs": {name: run.summary(frames) for name, run in self.runs.items()},
         }
 
@@ -521,6 +531,8 @@ def evaluate_results(
         raise ValueError(f"--views: {', '.join(unknown)} not among the file's views ({', '.join(results.views)})")
     names = [n for n in (RUN_MAIN_NAME, "baseline") if n in results.runs]
     recomputed: dict[str, np.ndarray] = {}
+    rows = None if truth is None else truth_rows(results.frames, truth.frames)
+    truth_error = None
     if capture is not None and chosen:
         missing = [v for v in chosen if v not in capture.views]
         if missing:
@@ -534,9 +546,8 @@ def evaluate_results(
         poses = np.stack([results.run(n).pose for n in names])
         per_view = recompute_view_errors(model, cameras, masks, poses, results.object_matrix, stick_cones)
         recomputed = dict(zip(names, per_view))
-    rows = None
-    if truth is not None:
-        rows = truth_rows(results.frames, truth.frames)
+        if rows is not None and tuple(truth.param_names) == tuple(model.param_names):
+            truth_error = _truth_eq7(model, cameras, capture, chosen, results, truth, rows, stick_cones)
     runs = {}
     for name in names:
         run = results.run(name)
@@ -570,8 +581,19 @@ def evaluate_results(
         views=chosen, runs=runs, complete=bool(results.complete),
         capture=None if capture is None else Path(capture.root), groundtruth=groundtruth_path,
         truth_contact=None if rows is None else truth.contact[rows],
-        object_centre_error=centre, object_axis_error=axis, results=results,
+        object_centre_error=centre, object_axis_error=axis, results=results, truth_error=truth_error,
     )
+
+
+def _truth_eq7(model, cameras, capture, chosen, results, truth, rows, stick_cones) -> np.ndarray:
+    """Eq. 7 per frame (F,) of the ground-truth pose, with the true stick when the truth has one
+    (else the tracked stick), on the evaluation's views and masks."""
+    matrices = None
+    if stick_cones is not None:
+        matrices = results.object_matrix if truth.object_matrix is None else truth.object_matrix[rows]
+    masks = ([capture.silhouette(v, int(f)) for v in chosen] for f in results.frames)
+    per_view = recompute_view_errors(model, cameras, masks, truth.human_pose[rows], matrices, stick_cones)
+    return mean_over_views(per_view, chosen, chosen)
 
 
 def stored_capture_path(results) -> Path | None:
@@ -677,11 +699,13 @@ def load_evaluation(
 # Comparing runs
 
 TABLE_ROWS = (
-    # (label, key path into a run summary, or "object", ... into the file's; is an error; format)
+    # (label, key path into a run summary, or into the file's for FILE_KEYS; is an error; format)
     ("Eq. 7 mean", ("eq7", "mean"), True, ".3f"),
     ("Eq. 7 mean, frames >= 20", ("eq7", "mean_from_frame_20"), True, ".3f"),
     ("Eq. 7 stored mean", ("eq7", "stored_mean"), True, ".3f"),
     ("Eq. 7 max |stored - recomputed|", ("eq7", "max_abs_diff"), False, ".1e"),
+    ("Eq. 7 of the true pose, mean", ("groundtruth_eq7", "mean"), False, ".3f"),
+    ("Eq. 7 of the true pose, frames >= 20", ("groundtruth_eq7", "mean_from_frame_20"), False, ".3f"),
     ("3D joint error mm, mean", ("joint_error_mm", "all", "mean"), True, ".1f"),
     ("3D joint error mm, median", ("joint_error_mm", "all", "median"), True, ".1f"),
     ("  torso, mean", ("joint_error_mm", "torso", "mean"), True, ".1f"),
@@ -699,6 +723,9 @@ TABLE_ROWS = (
     ("stick axis error deg, mean", ("object", "axis_error_deg", "mean"), False, ".2f"),
 )
 """The rows of :func:`summary_table`; the ``is an error`` ones get ratios."""
+
+FILE_KEYS = ("object", "groundtruth_eq7")
+"""Table key paths that start with these read the file's summary, not a run's."""
 
 COMPARED = ("eq7.mean", "eq7.mean_from_frame_20", "joint_error_mm.all.mean", "joint_error_mm.arms.mean")
 """The errors whose ratios :func:`comparisons` reports, as dotted key paths into a run summary."""
@@ -801,7 +828,7 @@ def _short(name: str) -> str:
 
 
 def _cell_value(summary: dict[str, Any], run: str, keys: Sequence[str]) -> Any:
-    if keys[0] == "object":
+    if keys[0] in FILE_KEYS:
         return _get(summary, keys)
     return _get(summary["runs"][run], keys)
 

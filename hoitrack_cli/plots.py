@@ -6,7 +6,8 @@ figures where the object is drawn in red.
 Evaluation plots (:func:`evaluation_figures`), drawn with matplotlib's Agg canvas (no pyplot, no
 global backend state, no display needed), after the paper's figures:
 
-- ``eq7_error``: Eq. 7 over time, with and without object context (Fig. 3c, 4c, 5c);
+- ``eq7_error``: Eq. 7 over time, with and without object context (Fig. 3c, 4c, 5c), and,
+  with a ground truth, the true pose's own Eq. 7 (dashed): the floor the masks leave;
 - ``joint_error``: the mean 3D joint error (mm) over time, when there is a ground truth;
 - ``contact_probability``: the contact probability of each hand over time (Fig. 3f, 4f, 5f),
   the frames where the hand truly holds the stick shaded, when the truth is known.
@@ -109,7 +110,8 @@ def _hstack_padded(tiles: list[np.ndarray]) -> np.ndarray:
 
 RUN_STYLES = {"object_context": {"linestyle": "-", "linewidth": 1.8},
               "baseline": {"linestyle": "--", "linewidth": 1.6}}
-RUN_TITLES = {"object_context": "with object context", "baseline": "baseline (no object context)"}
+RUN_TITLES = {"object_context": "with object context", "baseline": "baseline (no object context)",
+              "truth": "true pose (floor: mask noise, body shape)"}
 TRUTH_SHADE = "#2ca02c"
 
 
@@ -187,6 +189,10 @@ def eq7_error_figure(evaluations: Sequence[Any], title: str | None = None):
         for run, r in ev.runs.items():
             ax.plot(ev.frames, r.best_error, color=colours[(i, run)], label=_curve_label(file_label, run),
                     **RUN_STYLES.get(run, {}))
+        if ev.truth_error is not None and (i == 0 or ev.capture != evaluations[0].capture):
+            # The floor: the true pose's error on the same masks (segmentation noise, model shape).
+            ax.plot(ev.frames, ev.truth_error, color="0.35", linestyle="--", linewidth=1.0,
+                    label=_curve_label(file_label if i else None, "truth"))
     if frames_all.size and frames_all.max() >= 20 > frames_all.min():
         ax.axvline(20, color="0.5", linestyle=":", linewidth=1.0, label="frame 20")
     _time_axes(ax, "Eq. 7 error: mean of 1 - IoU", title or

@@ -22,6 +22,7 @@ import typer
 import yaml
 from typer.testing import CliRunner
 
+from hoitrack_cli.cli import app as cli_app
 from hoitrack_cli.cli_evaluate import evaluate_command, parse_frames, render_command, report_command
 from hoitrack_cli.config import config_from_dict
 from hoitrack_cli.errors import InputError
@@ -223,6 +224,48 @@ def test_ground_truth_without_the_results_frames_is_refused(tmp_path):
         evaluate_results(read_results(path), truth=truth)
 
 
+def _synthetic_grasp(tmp_path: Path, noise: str) -> Path:
+    """31 frames of grasp at 203x153, the subject the tracker's own body (scale 1)."""
+    subject = tmp_path / "subject.yaml"
+    subject.write_text("scale: 1.0\n")
+    folder = tmp_path / f"grasp_{noise}"
+    result = CliRunner().invoke(cli_app, ["synth", "grasp", "-o", str(folder), "--frames", "31", "--noise", noise,
+                                          "--resolution", "203x153", "--subject", str(subject), "-q"])
+    assert result.exit_code == 0, result.output
+    return folder
+
+
+def test_the_true_pose_eq7_is_the_floor_the_masks_leave(tmp_path):
+    # Noise-free masks of the tracker's own body: the true pose scores ~0 (the renderer against
+    # the ray caster that drew the masks: <= ~0.003 per view, so 0.01 is the bound). With the
+    # medium segmentation noise of the sample data the same poses score far above it: the floor
+    # is the masks', not the tracker's.
+    from hoitrack_cli.capture import Capture
+    from hoitrack_cli.results import read_groundtruth
+
+    frames = 3
+    floors = {}
+    for noise in ("none", "medium"):
+        folder = _synthetic_grasp(tmp_path, noise)
+        capture = Capture.open(folder)
+        truth = read_groundtruth(capture.groundtruth)
+        model = body_model(capture.meta.subject)
+        # "Tracked" poses: the truth itself (and the true stick), so the run's Eq. 7 must equal the floor.
+        path = _write_results(tmp_path / f"{noise}.h5", truth.human_pose[:frames], truth.object_matrix[:frames],
+                              np.zeros((frames, 2)), model, capture=str(folder))
+        ev = evaluate_results(read_results(path), capture=capture, truth=truth)
+        assert ev.truth_error.shape == (frames,)
+        assert np.abs(ev.truth_error - ev.main.error).max() < 1e-12
+        floors[noise] = ev.summary()["groundtruth_eq7"]["mean"]
+    assert floors["none"] < 0.01
+    assert floors["medium"] > 0.05
+
+
+def test_no_floor_without_a_ground_truth(tracked):
+    ev = evaluate_results(read_results(tracked))  # no capture, no truth
+    assert ev.truth_error is None and ev.summary()["groundtruth_eq7"] is None
+
+
 # --- comparisons and the table ------------------------------------------------------------------
 
 
@@ -272,8 +315,11 @@ def test_evaluate_json_keys_and_text_table(tracked, tmp_path):
     assert set(out) == {"evaluations", "comparisons", "plots", "warnings"}
     (ev,) = out["evaluations"]
     assert set(ev) == {"file", "label", "complete", "frames", "first_frame", "last_frame", "capture",
-                       "groundtruth", "views", "object", "runs"}
+                       "groundtruth", "views", "object", "groundtruth_eq7", "runs"}
     assert ev["frames"] == 3 and ev["views"] == [f"cam{i}" for i in range(1, 8)]
+    assert set(ev["groundtruth_eq7"]) == {"mean", "mean_from_frame_20"}
+    assert 0.05 < ev["groundtruth_eq7"]["mean"] < 0.5  # the shipped masks' noise: far from 0, far from 1
+    assert ev["groundtruth_eq7"]["mean_from_frame_20"] is None  # 3 frames: none from frame 20
     assert set(ev["runs"]) == {"object_context", "baseline"}
     run = ev["runs"]["object_context"]
     assert set(run) == {"eq7", "joint_error_mm", "contact_accuracy", "detection_lag_frames", "contact_frames",
