@@ -91,9 +91,10 @@ def sequence_table(seq: str, summaries: list[dict]) -> str:
         rows.append([label, _cell(ctx, spec), _cell(base, spec), "" if not is_error else _cell(ratio, ".2f")])
     seeds = ", ".join(str(s["seed"]) for s in summaries)
     missed = [s["seed"] for s in summaries if _get(s["runs"]["object_context"], ("detection_lag_frames", "left")) is None]
-    note = ""
+    floor = _median([_get(s, ("groundtruth_eq7", "mean_from_frame_20")) for s in summaries])
+    note = f"\nEq. 7 of the true pose, frames >= 20 (the floor the masks leave): {_cell(floor, '.3f')}"
     if seq == "grasp" and missed:
-        note = f"\n(left-hand grasp not detected for seed(s) {', '.join(map(str, missed))}: lag median over the rest)"
+        note += f"\n(left-hand grasp not detected for seed(s) {', '.join(map(str, missed))}: lag median over the rest)"
     return f"{seq}: medians over seeds {seeds}\n{format_table(header, rows)}{note}"
 
 

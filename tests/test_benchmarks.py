@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
@@ -47,3 +49,27 @@ def test_bench_track_prints_frames_per_second():
     for name in ("track_frames_per_s", "compare_frames_per_s", "single_thread_frames_per_s",
                  "ratio_vs_single_thread", "object_stage_s_per_frame", "human_stage_s_per_frame"):
         assert figures[name] > 0, name
+
+
+def test_context_ceiling_replaces_exactly_the_groups_context_can_reach():
+    # The oracle bound's variants: which parameters come from the truth. A wrong group (the legs
+    # swapped in, or the held arm left out) would make the printed bound meaningless.
+    sys.path.insert(0, str(BENCHMARKS))
+    import context_ceiling
+
+    from hoitrack_cli.models.body import body_model
+
+    names = body_model().param_names
+    baseline, truth = np.zeros((2, len(names))), np.ones((2, len(names)))
+    got = context_ceiling.variants(names, baseline, truth, held_sides=["r"])
+    from_truth = {k: {n for n, v in zip(names, pose[0]) if v == 1.0} for k, pose in got.items()}
+    trunk = {n for n in names if n.startswith(("root_", "torso_", "head_"))}
+    right_arm = {n for n in names if n.startswith(("r_clavicle", "r_shoulder", "r_elbow", "r_forearm", "r_wrist"))}
+    left_arm = {n.replace("r_", "l_", 1) for n in right_arm}
+    assert len(trunk) == 12 and len(right_arm) == 8
+    assert from_truth["baseline"] == set()
+    assert from_truth["root+torso"] == trunk
+    assert from_truth["+held arms"] == trunk | right_arm
+    assert from_truth["all but legs"] == trunk | right_arm | left_arm
+    assert from_truth["truth"] == set(names)
+    assert not any("hip" in n or "knee" in n or "ankle" in n for n in from_truth["all but legs"])

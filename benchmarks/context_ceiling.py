@@ -1,0 +1,121 @@
+"""How much of the baseline's Eq. 7 error object context could remove at best: an oracle bound.
+
+Object context reaches the body through the hands that hold the stick: the held arms, and through
+them the trunk's position and orientation (Section 5.1: "the 3D object pose helps disambiguate the
+human-camera distance estimate"). It says nothing about the legs. This script takes the
+*baseline's* tracked poses from ``runs/<seq>_seed<N>.h5`` (written by ``paper_comparison.py``; run
+here with ``--reuse`` semantics when missing) and replaces, frame by frame, the parameters that
+context could inform with the ground truth:
+
+- ``root+torso``: the root's position and orientation, the torso and the head (12 parameters);
+- ``+held arms``: and every arm that holds the stick at some frame of the truth;
+- ``all but legs``: and both arms (everything context could conceivably reach);
+- ``truth``: the true pose itself: the floor the masks' noise and the body's shape leave.
+
+Each variant's Eq. 7 over frames >= 20 is recomputed on the held-out views (the tracked stick
+rendered, as for the runs), and its ratio to the baseline's is printed, medians over the seeds.
+A variant's ratio is what object context would achieve if it made those parameters *exact* and
+left the rest as the baseline tracked them: a bound on the ratio the paper's comparison can show.
+
+    python benchmarks/context_ceiling.py [--seeds 0 1 2] [--sequences walk_stick] [--runs-dir runs]
+
+Prints ``<seq>_<variant>_ratio: R`` figures. About 10 s per sequence once the runs exist.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))
+
+from paper_comparison import SEQUENCES, track  # noqa: E402
+
+from hoitrack_cli.capture import Capture  # noqa: E402
+from hoitrack_cli.evaluate import FROM_FRAME, format_table, recompute_view_errors, tracking_models, truth_rows  # noqa: E402
+from hoitrack_cli.results import read_groundtruth, read_results  # noqa: E402
+
+TRUNK_PREFIXES = ("root_", "torso_", "head_")
+ARM_PARTS = ("clavicle", "shoulder", "elbow", "forearm", "wrist")
+SLUGS = {"root+torso": "root_torso", "+held arms": "held_arms", "all but legs": "all_but_legs", "truth": "truth",
+         "object context (tracked)": "object_context"}
+"""Figure names of the variants (``<seq>_<slug>_ratio``)."""
+
+
+def _indices(names, prefixes) -> list[int]:
+    return [i for i, n in enumerate(names) if n.startswith(prefixes)]
+
+
+def arm_indices(names, side: str) -> list[int]:
+    return _indices(names, tuple(f"{side}_{part}" for part in ARM_PARTS))
+
+
+def variants(names, baseline: np.ndarray, truth: np.ndarray, held_sides) -> dict[str, np.ndarray]:
+    """The baseline's poses (F, D) with groups of parameters replaced by the truth (F, D)."""
+    def substituted(index):
+        out = baseline.copy()
+        out[:, index] = truth[:, index]
+        return out
+
+    trunk = _indices(names, TRUNK_PREFIXES)
+    held = trunk + [i for side in held_sides for i in arm_indices(names, side)]
+    both = trunk + arm_indices(names, "l") + arm_indices(names, "r")
+    return {"baseline": baseline, "root+torso": substituted(trunk), "+held arms": substituted(held),
+            "all but legs": substituted(both), "truth": truth}
+
+
+def sequence_errors(path: Path) -> dict[str, float]:
+    """Eq. 7 over frames >= 20 of each variant, and of the object-context run, for one results file."""
+    results = read_results(path)
+    capture = Capture.open(REPO / "sample_data" / Path(path).stem.rsplit("_seed", 1)[0])
+    truth = read_groundtruth(capture.groundtruth)
+    model, stick_cones = tracking_models(capture, results)
+    rows = truth_rows(results.frames, truth.frames)
+    true_poses = truth.human_pose[rows]
+    held_sides = [side for k, side in enumerate(("l", "r")) if np.isfinite(truth.contact[rows, k]).any()]
+    chosen = variants(model.param_names, np.asarray(results.baseline.pose), true_poses, held_sides)
+    chosen["object context (tracked)"] = np.asarray(results.human.pose)
+    views = results.heldout_views
+    cameras = [capture.camera(v) for v in views]
+    masks = ([capture.silhouette(v, int(f)) for v in views] for f in results.frames)
+    per_view = recompute_view_errors(model, cameras, masks, np.stack(list(chosen.values())), results.object_matrix,
+                                     stick_cones)
+    late = np.asarray(results.frames) >= FROM_FRAME
+    return {name: float(per_view[k].mean(axis=-1)[late].mean()) for k, name in enumerate(chosen)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--sequences", nargs="+", default=list(SEQUENCES), choices=SEQUENCES)
+    parser.add_argument("--runs-dir", type=Path, default=REPO / "runs")
+    args = parser.parse_args(argv)
+
+    figures = []
+    for seq in args.sequences:
+        per_seed = []
+        for seed in args.seeds:
+            out = args.runs_dir / f"{seq}_seed{seed}.h5"
+            track(seq, seed, out, reuse=True)
+            per_seed.append(sequence_errors(out))
+        names = list(per_seed[0])
+        median = {n: float(np.median([s[n] for s in per_seed])) for n in names}
+        rows = [[n, f"{median[n]:.3f}", f"{median[n] / median['baseline']:.2f}",
+                 " ".join(f"{s[n]:.3f}" for s in per_seed)] for n in names]
+        print(f"{seq}: Eq. 7 over frames >= {FROM_FRAME}, the baseline's poses with the truth put in; "
+              f"medians over seeds {', '.join(map(str, args.seeds))}")
+        print(format_table(["poses", "Eq. 7", "ratio to baseline", "per seed"], rows))
+        print()
+        for n in names[1:]:
+            figures.append(f"{seq}_{SLUGS[n]}_ratio: {median[n] / median['baseline']:.3f}")
+    print("\n".join(figures))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
