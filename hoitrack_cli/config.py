@@ -8,7 +8,7 @@ The schema is the "Run config (YAML)" section of DESIGN.md::
     object: {particles: 500, layers: 10}
     human: {particles: 100, layers: 10, object_context: true, render_object: true, motion_model: null}
     contact: {p_letgo: 0.01, threshold_mm: 100, slide_sigma_mm: 10, penetration_tolerance_mm: 15, max_tries: 50,
-              move_with_object: true}
+              move_with_object: true, flip_probability: 0.5, flip_within_mm: 150}
     init: {pose: groundtruth}               # or a pose file, bootstrap: {...}, or joints: FILE.csv
     output: runs/walk_stick.h5
     compare: false                          # true: also the baseline, both runs in one file
@@ -192,6 +192,13 @@ class ContactConfig:
         Eq. 5's ``K``: before Eq. 2's noise, move each held hand's arm onto this frame's stick
         (:func:`hoitrack_cli.contact.project_onto_contacts`); false: a random walk around the
         previous pose, rejection sampling alone (the paper's implementation).
+    flip_probability : float
+        In [0, 1]: the chance per frame that a free hand's arm is mirrored in depth when its
+        mirror image lands within ``flip_within_mm`` of the stick (not in the paper; the
+        forward/backward ambiguity of one view, see :mod:`hoitrack_cli.contact`); 0: no flips,
+        the paper's proposal.
+    flip_within_mm : float
+        How near the stick's axis a mirrored hand must land to be flipped, mm (> 0).
     """
 
     p_letgo: float = 0.01
@@ -200,8 +207,14 @@ class ContactConfig:
     penetration_tolerance_mm: float = 15.0
     max_tries: int = 50
     move_with_object: bool = True
+    flip_probability: float = 0.5
+    flip_within_mm: float = 150.0
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.flip_probability <= 1.0:
+            raise ValueError(f"flip_probability: must be in [0, 1], got {self.flip_probability}")
+        if not self.flip_within_mm > 0:
+            raise ValueError(f"flip_within_mm: must be > 0, got {self.flip_within_mm}")
         if self.max_tries < 1:
             raise ValueError(f"max_tries: must be >= 1, got {self.max_tries}")
         if not self.penetration_tolerance_mm >= 0:

@@ -53,6 +53,24 @@ Choices where the paper is vague (Section 4.2)
   ``stick_trick``), which a zero tolerance would reject. A stick through a part reads about
   ``-(r_stick + r_part)`` at its axis: -45 to -55 mm for a forearm, -140 mm and more for the
   torso, far beyond the tolerance.
+- **Depth flips** (not in the paper; :mod:`hoitrack_cli.depth_flip`). From one view an arm
+  reaching towards the camera and the same arm swung away cast the same silhouette, and a
+  tracker on the wrong branch never brings the hand within ``T_E`` of the stick, so the capture
+  of Eq. 4 cannot fire (``grasp``: the left arm, tracked swung backwards, 400-800 mm from the
+  truth). At layer 0, before the projection and the noise, every hand that was free in the
+  previous frame is mirrored in depth (:mod:`hoitrack_cli.depth_flip`, seen from the view's
+  camera centre); where the mirrored hand would be within ``flip_within_mm`` of the stick
+  (default :data:`FLIP_WITHIN_MM` = 150 mm, 1.5 T_E; Eq. 4's hand-object distance of the
+  fitted flip), the arm is flipped with probability ``flip_probability`` (default
+  :data:`FLIP_PROBABILITY` = 0.5, so both branches stay in the set). Eq. 4's capture test then
+  applies to the flipped pose as to any other. Only arms whose mirrored hand centre lands near
+  the stick are fitted at all, so a run whose free hands are far from it pays nothing. The object is the reason for the jump (a
+  mirrored hand that would hold it), so the baseline, which knows no object, has none; a hand
+  whose mirror is nowhere near the stick (``walk_stick``'s free left hand) is never flipped,
+  and no random number is drawn unless some hand qualifies, so such runs draw exactly the
+  stream they drew without flips. Over grasp seeds 0-23 the flips raised the median left-hand
+  contact accuracy from 0.24 to about 0.9 and cut the median joint error from 141 to about
+  95 mm (README, "How well it tracks").
 - **The bound**: the paper redraws "until" the constraint holds; here at most ``max_tries``
   draws per particle and call (default :data:`DEFAULT_MAX_TRIES` = 50). A particle still failing
   keeps the **least-violating** of its draws (violation = ``sum over held hands of
@@ -213,6 +231,18 @@ PENETRATION_TOLERANCE_MM = 15.0
 
 DEFAULT_MAX_TRIES = 50
 """Default bound on the draws per particle in one call of :class:`ConstrainedProposal`."""
+
+FLIP_PROBABILITY = 0.5
+"""Default chance of a depth flip for a free arm whose mirror image lands at the stick (the
+tracker's default; :func:`constrained_proposal` alone defaults to no flips)."""
+
+FLIP_WITHIN_MM = 150.0
+"""Default distance within which a mirrored hand qualifies for a flip, mm: Eq. 4's hand-object
+distance of the flipped pose (1.5 T_E: the noise and the capture test then decide)."""
+
+FLIP_SCREEN_MARGIN_MM = 100.0
+"""Before fitting a flip, the mirrored hand's centre (midway between wrist and hand tip) must be
+within ``flip_within_mm`` plus this of the stick's axis: it is that close to the contact point."""
 
 
 def hand_stick_distances(
@@ -423,6 +453,8 @@ class LayerRejections:
     captured, let_go : int
         Layer 0 only (0 otherwise): hands that entered contact, and hands that let go, summed
         over both hands in the returned particles.
+    flipped : int
+        Layer 0 only: arms mirrored in depth before the draws (see the module notes).
     """
 
     layer: int
@@ -435,6 +467,7 @@ class LayerRejections:
     failed: np.ndarray
     captured: int = 0
     let_go: int = 0
+    flipped: int = 0
 
 
 @dataclass
@@ -501,9 +534,21 @@ class ConstrainedProposal:
         limits: np.ndarray | None,
         object_context: bool,
         project: bool = True,
+        camera_centre: np.ndarray | None = None,
+        flip_probability: float = 0.0,
+        flip_within_mm: float = FLIP_WITHIN_MM,
     ) -> None:
         self.model = model
         self.project = bool(project)
+        if not 0.0 <= flip_probability <= 1.0:
+            raise ValueError(f"flip_probability must be in [0, 1], got {flip_probability!r}")
+        if not (np.isfinite(flip_within_mm) and flip_within_mm > 0):
+            raise ValueError(f"flip_within_mm must be positive, got {flip_within_mm!r}")
+        self.flip_probability = float(flip_probability)
+        self.flip_within_mm = float(flip_within_mm)
+        self.camera_centre = None if camera_centre is None else np.asarray(camera_centre, dtype=np.float64)
+        if self.flip_probability > 0 and object_context and (self.camera_centre is None or self.camera_centre.shape != (3,)):
+            raise ValueError("depth flips need the tracking view's camera_centre (3,)")
         self.dim = model.n_params
         self.object_context = bool(object_context)
         if isinstance(max_tries, bool) or not isinstance(max_tries, (int, np.integer)) or max_tries < 1:
@@ -581,6 +626,9 @@ class ConstrainedProposal:
         half = self.stick_length / 2.0
         held = _transition_held(previous, rng, self.p_letgo, self.slide_sigma_mm, half) if layer == 0 else previous
         centre = particles[:, : self.dim]
+        flipped = 0
+        if layer == 0 and self.flip_probability > 0:
+            centre, flipped = self._depth_flips(centre, previous, rng)
         if layer == 0 and self.project:
             centre = project_onto_contacts(self.model, centre, held, self.stick_matrix, self.stick_radius, self.limits,
                                            body_std)
@@ -610,9 +658,42 @@ class ConstrainedProposal:
             let_go = int((~np.isnan(previous) & ~now).sum())
         self.stats.layers.append(LayerRejections(
             int(layer), n, draws, rejected, rejected_contact, rejected_penetration, int(pending.size),
-            pending.copy(), captured, let_go,
+            pending.copy(), captured, let_go, flipped,
         ))
         return out
+
+    def _depth_flips(self, poses: np.ndarray, previous: np.ndarray, rng: np.random.Generator):
+        """Mirror in depth, with probability ``flip_probability``, the arms of hands free in the
+        previous frame whose mirrored hand would be within ``flip_within_mm`` of the stick (the
+        Eq. 4 distance of the fitted flip; module notes). Returns the poses (P, D) and the number
+        of arms flipped. Draws one uniform per qualifying hand, none when no hand qualifies."""
+        from .depth_flip import flip_arms, mirrored_hand_centres
+
+        free = np.isnan(previous)
+        if not free.any():
+            return poses, 0
+        # Cheap first: where the mirrored hand's centre lands (no fit); only arms landing near
+        # the stick are fitted and tested (the contact point is within ~10 cm of that centre).
+        mirrored = mirrored_hand_centres(self.model, poses, self.camera_centre)  # (P, 2, 3)
+        matrices = np.broadcast_to(self.stick_matrix, (poses.shape[0], 4, 4))
+        near = np.zeros_like(free)
+        for k in range(2):
+            coordinate = closest_axis_coordinate(matrices, mirrored[:, k], self.stick_length / 2.0)
+            gap = np.linalg.norm(mirrored[:, k] - stick_axis_points(matrices, coordinate), axis=-1)
+            near[:, k] = free[:, k] & (gap < self.flip_within_mm + FLIP_SCREEN_MARGIN_MM)
+        if not near.any():
+            return poses, 0
+        fitted = flip_arms(self.model, poses, near, self.camera_centre, self.limits)
+        distance, _ = hand_stick_distances(self.model, forward_kinematics(self.model, fitted), matrices,
+                                           self.stick_length, self.stick_radius)
+        qualify = near & (distance < self.flip_within_mm)
+        if not qualify.any():
+            return poses, 0
+        flip = np.zeros_like(qualify)
+        flip[qualify] = rng.random(int(qualify.sum())) < self.flip_probability
+        if not flip.any():
+            return poses, 0
+        return flip_arms(self.model, poses, flip, self.camera_centre, self.limits), int(flip.sum())
 
     def _test(self, body, previous, held, layer):
         """Contact states of the draws and their constraint tests, with the violation score (mm)."""
@@ -650,6 +731,9 @@ def constrained_proposal(
     limits: np.ndarray | None = None,
     object_context: bool = True,
     project: bool = True,
+    camera_centre: np.ndarray | None = None,
+    flip_probability: float = 0.0,
+    flip_within_mm: float = FLIP_WITHIN_MM,
 ) -> ConstrainedProposal:
     """The human APF's ``propose`` hook (Eq. 2 + Eq. 4, rejection sampling of Eq. 5-6).
 
@@ -676,6 +760,13 @@ def constrained_proposal(
         At layer 0, move each held arm onto this frame's stick before Eq. 2's noise (Eq. 5's
         ``K``, :func:`project_onto_contacts`); False: the random walk around the previous pose,
         rejection sampling alone (the paper's implementation).
+    camera_centre : ndarray of shape (3,), optional
+        The tracking view's centre, world mm; needed for depth flips.
+    flip_probability : float
+        In [0, 1]: the chance that a free hand's arm whose mirror image in depth lands at the
+        stick is flipped (module notes); 0 (the default here) turns flips off.
+    flip_within_mm : float, optional
+        How near the stick's axis the mirrored hand must land (default :data:`FLIP_WITHIN_MM`).
 
     Returns
     -------
@@ -686,7 +777,8 @@ def constrained_proposal(
     return ConstrainedProposal(
         model, stick_matrix, stick_length, stick_radius, p_letgo=p_letgo, threshold_mm=threshold_mm,
         slide_sigma_mm=slide_sigma_mm, tolerance_mm=tolerance_mm, max_tries=max_tries, limits=limits,
-        object_context=object_context, project=project,
+        object_context=object_context, project=project, camera_centre=camera_centre,
+        flip_probability=flip_probability, flip_within_mm=flip_within_mm,
     )
 
 

@@ -471,7 +471,8 @@ class _Session:
                 p_letgo=cfg.contact.p_letgo, threshold_mm=cfg.contact.threshold_mm,
                 slide_sigma_mm=cfg.contact.slide_sigma_mm, tolerance_mm=cfg.contact.penetration_tolerance_mm,
                 max_tries=cfg.contact.max_tries, render_object=cfg.human.render_object,
-                move_with_object=cfg.contact.move_with_object,
+                move_with_object=cfg.contact.move_with_object, flip_probability=cfg.contact.flip_probability,
+                flip_within_mm=cfg.contact.flip_within_mm,
             )
             self.humans[run] = HumanFilter(plan.model, self.human_cameras, pose, contact, plan.motion_std,
                                            plan.stick_length, plan.stick_radius, settings)

@@ -26,7 +26,14 @@ import numpy as np
 
 from .apf import AnnealingSchedule, anneal, particle_set_state, restore_particle_set
 from .camera import Camera
-from .contact import DEFAULT_MAX_TRIES, PENETRATION_TOLERANCE_MM, constrained_proposal, contact_probability
+from .contact import (
+    DEFAULT_MAX_TRIES,
+    FLIP_PROBABILITY,
+    FLIP_WITHIN_MM,
+    PENETRATION_TOLERANCE_MM,
+    constrained_proposal,
+    contact_probability,
+)
 from .likelihood import silhouette_errors
 from .models.kinematic import forward_kinematics
 from .models.stick import STICK_ROLL_INDEX, stick_model, stick_pose_to_matrix
@@ -187,7 +194,9 @@ class HumanSettings:
     particle's silhouette (Section 4.1's joint rendering): the observed silhouettes contain the
     stick, and a body rendered alone is drawn towards its pixels (on grasp, seeds 0-5, the
     median arm-joint error fell from 108 to 68 mm with it). The baseline never renders it: it
-    knows no object.
+    knows no object. ``flip_probability`` and ``flip_within_mm``: the depth flips of a free arm
+    whose mirror image lands at the stick (:mod:`hoitrack_cli.contact`'s notes; 0 turns them
+    off, the paper's proposal).
     """
 
     particles: int = 100
@@ -200,6 +209,8 @@ class HumanSettings:
     max_tries: int = DEFAULT_MAX_TRIES
     render_object: bool = True
     move_with_object: bool = True
+    flip_probability: float = FLIP_PROBABILITY
+    flip_within_mm: float = FLIP_WITHIN_MM
     ring_points: int = DEFAULT_RING_POINTS
 
 
@@ -321,7 +332,8 @@ class HumanFilter:
         settings = self.settings
         stick = stick_matrix if settings.object_context else None
         if self.proposal is None:  # built on the first frame, which supplies the first stick pose
-            self.proposal = _human_proposal(self.model, stick, self.stick_length, self.stick_radius, settings)
+            self.proposal = _human_proposal(self.model, stick, self.stick_length, self.stick_radius, settings,
+                                            _first_camera(self.camera).center)
         self.proposal.start_frame(stick)
         rendered_stick = None
         if stick is not None and settings.render_object:
@@ -371,13 +383,19 @@ def track_human(
     return results
 
 
-def _human_proposal(model, stick, stick_length, stick_radius, settings: HumanSettings):
+def _first_camera(camera: Camera | Sequence[Camera]) -> Camera:
+    """The tracking view (the first, with several): the view whose depth ambiguity flips undo."""
+    return camera if isinstance(camera, Camera) else list(camera)[0]
+
+
+def _human_proposal(model, stick, stick_length, stick_radius, settings: HumanSettings, camera_centre: np.ndarray):
     if not settings.object_context:
         return constrained_proposal(model, None, None, None, object_context=False)
     return constrained_proposal(model, stick, stick_length, stick_radius, p_letgo=settings.p_letgo,
                                 threshold_mm=settings.threshold_mm, slide_sigma_mm=settings.slide_sigma_mm,
                                 tolerance_mm=settings.tolerance_mm, max_tries=settings.max_tries,
-                                project=settings.move_with_object)
+                                project=settings.move_with_object, camera_centre=camera_centre,
+                                flip_probability=settings.flip_probability, flip_within_mm=settings.flip_within_mm)
 
 
 def _human_estimate(particles, weights, dim, result, proposal, error_fn, empty: bool) -> HumanFrame:

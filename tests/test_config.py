@@ -38,6 +38,10 @@ def test_defaults_match_the_paper(cfg_path: Path) -> None:
     assert (cfg.object.particles, cfg.object.layers) == (500, 10)
     assert (cfg.human.particles, cfg.human.layers, cfg.human.object_context) == (100, 10, True)
     assert (cfg.contact.p_letgo, cfg.contact.threshold_mm, cfg.contact.slide_sigma_mm) == (0.01, 100.0, 10.0)
+    # Depth flips (not in the paper) default on, with the tracker's constants.
+    from hoitrack_cli.contact import FLIP_PROBABILITY, FLIP_WITHIN_MM
+
+    assert (cfg.contact.flip_probability, cfg.contact.flip_within_mm) == (FLIP_PROBABILITY, FLIP_WITHIN_MM)
     assert cfg.init == InitConfig(pose="groundtruth", bootstrap=None, joints=None)
     assert cfg.output is None and cfg.seed == 0
 
@@ -113,6 +117,8 @@ def test_wrong_type_names_the_path(cfg_path: Path) -> None:
         ({"init": {"pose": 5}}, "init.pose: expected 'groundtruth' or a path or null, got 5"),
         ({"frames": {"stop": 0}}, "frames: stop: must be greater than start (0), got 0"),
         ({"contact": {"p_letgo": 1.5}}, "contact: p_letgo: must be in [0, 1], got 1.5"),
+        ({"contact": {"flip_probability": -0.1}}, "contact: flip_probability: must be in [0, 1], got -0.1"),
+        ({"contact": {"flip_within_mm": 0}}, "contact: flip_within_mm: must be > 0, got 0"),
         ({"human": {"layers": 0}}, "human: layers: must be >= 1, got 0"),
         ({"views": {"heldout": ["cam0"]}}, "views: heldout: cam0 also tracked as human view(s)"),
         ({"init": {"pose": "groundtruth", "joints": "j.csv"}}, "init: give only one of pose, bootstrap, joints"),
