@@ -69,8 +69,8 @@ Choices where the paper is vague (Section 4.2)
   whose mirror is nowhere near the stick (``walk_stick``'s free left hand) is never flipped,
   and no random number is drawn unless some hand qualifies, so such runs draw exactly the
   stream they drew without flips. Over grasp seeds 0-23 the flips raised the median left-hand
-  contact accuracy from 0.24 to about 0.9 and cut the median joint error from 141 to about
-  95 mm (README, "How well it tracks").
+  contact accuracy from 0.24 to 0.87 and cut the median joint error from 141 to 97 mm; on
+  stick_trick seeds 0-11 the medians did not move (README, "How well it tracks").
 - **The bound**: the paper redraws "until" the constraint holds; here at most ``max_tries``
   draws per particle and call (default :data:`DEFAULT_MAX_TRIES` = 50). A particle still failing
   keeps the **least-violating** of its draws (violation = ``sum over held hands of
