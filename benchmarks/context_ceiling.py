@@ -17,9 +17,16 @@ rendered, as for the runs), and its ratio to the baseline's is printed, medians 
 A variant's ratio is what object context would achieve if it made those parameters *exact* and
 left the rest as the baseline tracked them: a bound on the ratio the paper's comparison can show.
 
-    python benchmarks/context_ceiling.py [--seeds 0 1 2] [--sequences walk_stick] [--runs-dir runs]
+The substitution keeps legs that were fitted to a wrong trunk. ``--retrack`` also re-runs the
+baseline tracker (same settings, the human view) with those parameters *held at the truth*
+every frame (their motion noise zeroed, their values set before each frame), so the legs and
+the free arm are tracked against an exact trunk: ``retracked root+torso+held arms`` and
+``retracked all but legs``. That is the best a context tracker could do through the hands.
 
-Prints ``<seq>_<variant>_ratio: R`` figures. About 10 s per sequence once the runs exist.
+    python benchmarks/context_ceiling.py [--seeds 0 1 2] [--sequences walk_stick] [--runs-dir runs] [--retrack]
+
+Prints ``<seq>_<variant>_ratio: R`` figures. About 10 s per sequence once the runs exist, and
+about 15 s more per seed with ``--retrack``.
 """
 
 from __future__ import annotations
@@ -37,13 +44,18 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 from paper_comparison import SEQUENCES, track  # noqa: E402
 
 from hoitrack_cli.capture import Capture  # noqa: E402
+from hoitrack_cli.config import load_config  # noqa: E402
 from hoitrack_cli.evaluate import FROM_FRAME, format_table, recompute_view_errors, tracking_models, truth_rows  # noqa: E402
+from hoitrack_cli.pipeline import plan_run  # noqa: E402
+from hoitrack_cli.render import ObservedMask  # noqa: E402
 from hoitrack_cli.results import read_groundtruth, read_results  # noqa: E402
+from hoitrack_cli.tracker import HumanFilter, HumanSettings  # noqa: E402
 
 TRUNK_PREFIXES = ("root_", "torso_", "head_")
 ARM_PARTS = ("clavicle", "shoulder", "elbow", "forearm", "wrist")
 SLUGS = {"root+torso": "root_torso", "+held arms": "held_arms", "all but legs": "all_but_legs", "truth": "truth",
-         "object context (tracked)": "object_context"}
+         "object context (tracked)": "object_context", "retracked root+torso+held arms": "retracked_held_arms",
+         "retracked all but legs": "retracked_all_but_legs"}
 """Figure names of the variants (``<seq>_<slug>_ratio``)."""
 
 
@@ -69,7 +81,45 @@ def variants(names, baseline: np.ndarray, truth: np.ndarray, held_sides) -> dict
             "all but legs": substituted(both), "truth": truth}
 
 
-def sequence_errors(path: Path) -> dict[str, float]:
+def oracle_groups(names, held_sides) -> dict[str, list[int]]:
+    """The parameter groups that ``--retrack`` holds at the truth, by variant name."""
+    trunk = _indices(names, TRUNK_PREFIXES)
+    return {"retracked root+torso+held arms": trunk + [i for side in held_sides for i in arm_indices(names, side)],
+            "retracked all but legs": trunk + arm_indices(names, "l") + arm_indices(names, "r")}
+
+
+class TruthHeldFilter(HumanFilter):
+    """The baseline's human filter with the parameters ``held`` set to the truth before every
+    frame and given no motion noise: an oracle for everything else."""
+
+    def __init__(self, *args, held: list[int], truth: np.ndarray, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.held, self.truth, self.frame = np.asarray(held), truth, 0
+        self.std[self.held] = 0.0
+
+    def step(self, observed, stick_matrix, rng):
+        self.particles[:, self.held] = self.truth[self.frame, self.held]
+        self.frame += 1
+        return super().step(observed, stick_matrix, rng)
+
+
+def retracked_poses(seq: str, seed: int, held: list[int], frames: np.ndarray, truth_poses: np.ndarray) -> np.ndarray:
+    """The baseline tracker re-run over ``frames`` with ``held`` at the truth; poses (F, D)."""
+    config = load_config(REPO / "configs" / f"{seq}.yaml",
+                         overrides=[f"seed={seed}", "compare=false", "human.object_context=false"])
+    plan = plan_run(config, output=Path("/nonexistent/never-written.h5"))
+    settings = HumanSettings(particles=config.human.particles, layers=config.human.layers, object_context=False)
+    human = TruthHeldFilter(plan.model, [plan.capture.camera(v) for v in plan.human_views], truth_poses[0],
+                            np.full(2, np.nan), plan.motion_std, plan.stick_length, plan.stick_radius, settings,
+                            held=held, truth=truth_poses)
+    poses = []
+    for frame in frames:
+        observed = [ObservedMask.from_mask(plan.capture.silhouette(v, int(frame))) for v in plan.human_views]
+        poses.append(human.step(observed, None, np.random.default_rng([seed, int(frame), 7])).pose)
+    return np.stack(poses)
+
+
+def sequence_errors(path: Path, retrack: bool = False, seed: int = 0) -> dict[str, float]:
     """Eq. 7 over frames >= 20 of each variant, and of the object-context run, for one results file."""
     results = read_results(path)
     capture = Capture.open(REPO / "sample_data" / Path(path).stem.rsplit("_seed", 1)[0])
@@ -80,6 +130,10 @@ def sequence_errors(path: Path) -> dict[str, float]:
     held_sides = [side for k, side in enumerate(("l", "r")) if np.isfinite(truth.contact[rows, k]).any()]
     chosen = variants(model.param_names, np.asarray(results.baseline.pose), true_poses, held_sides)
     chosen["object context (tracked)"] = np.asarray(results.human.pose)
+    if retrack:
+        seq = Path(path).stem.rsplit("_seed", 1)[0]
+        for name, held in oracle_groups(model.param_names, held_sides).items():
+            chosen[name] = retracked_poses(seq, seed, held, np.asarray(results.frames), true_poses)
     views = results.heldout_views
     cameras = [capture.camera(v) for v in views]
     masks = ([capture.silhouette(v, int(f)) for v in views] for f in results.frames)
@@ -94,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--sequences", nargs="+", default=list(SEQUENCES), choices=SEQUENCES)
     parser.add_argument("--runs-dir", type=Path, default=REPO / "runs")
+    parser.add_argument("--retrack", action="store_true",
+                        help="also re-track the baseline with the reachable parameters held at the truth")
     args = parser.parse_args(argv)
 
     figures = []
@@ -102,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         for seed in args.seeds:
             out = args.runs_dir / f"{seq}_seed{seed}.h5"
             track(seq, seed, out, reuse=True)
-            per_seed.append(sequence_errors(out))
+            per_seed.append(sequence_errors(out, args.retrack, seed))
         names = list(per_seed[0])
         median = {n: float(np.median([s[n] for s in per_seed])) for n in names}
         rows = [[n, f"{median[n]:.3f}", f"{median[n] / median['baseline']:.2f}",

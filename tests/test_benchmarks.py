@@ -73,3 +73,34 @@ def test_context_ceiling_replaces_exactly_the_groups_context_can_reach():
     assert from_truth["all but legs"] == trunk | right_arm | left_arm
     assert from_truth["truth"] == set(names)
     assert not any("hip" in n or "knee" in n or "ankle" in n for n in from_truth["all but legs"])
+
+
+def test_the_retracking_oracle_holds_its_parameters_at_the_truth():
+    # context_ceiling --retrack: the held parameters must come out exactly true every frame (no
+    # noise, no drift), the others must be tracked (not the truth).
+    sys.path.insert(0, str(BENCHMARKS))
+    import context_ceiling
+
+    from hoitrack_cli.capture import Capture
+    from hoitrack_cli.models.body import body_model
+    from hoitrack_cli.render import ObservedMask
+    from hoitrack_cli.results import read_groundtruth
+    from hoitrack_cli.tracker import HumanSettings
+
+    capture = Capture.open(BENCHMARKS.parent / "sample_data" / "walk_stick")
+    truth = read_groundtruth(capture.groundtruth)
+    model = body_model(capture.meta.subject)
+    names = model.param_names
+    held = context_ceiling.oracle_groups(names, ["r"])["retracked root+torso+held arms"]
+    std = np.full(model.n_params, 0.02)
+    std[:3] = 20.0
+    human = context_ceiling.TruthHeldFilter(
+        model, [capture.camera("cam0")], truth.human_pose[0], np.full(2, np.nan), std, None, None,
+        HumanSettings(particles=12, layers=2, object_context=False), held=held, truth=truth.human_pose)
+    free = np.setdiff1d(np.arange(model.n_params), held)
+    for frame in range(3):
+        pose = human.step([ObservedMask.from_mask(capture.silhouette("cam0", frame))], None,
+                          np.random.default_rng(frame)).pose
+        # The estimate is a weighted mean of equal values: the truth up to round-off (~1e-13 mm).
+        assert np.abs(pose[held] - truth.human_pose[frame, held]).max() < 1e-9
+        assert np.abs(pose[free] - truth.human_pose[frame, free]).max() > 1e-6
