@@ -41,7 +41,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from paper_comparison import SEQUENCES, track  # noqa: E402
+from paper_comparison import add_run_arguments, track  # noqa: E402
 
 from hoitrack_cli.capture import Capture  # noqa: E402
 from hoitrack_cli.config import load_config  # noqa: E402
@@ -145,9 +145,7 @@ def sequence_errors(path: Path, retrack: bool = False, seed: int = 0) -> dict[st
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--sequences", nargs="+", default=list(SEQUENCES), choices=SEQUENCES)
-    parser.add_argument("--runs-dir", type=Path, default=REPO / "runs")
+    add_run_arguments(parser)
     parser.add_argument("--retrack", action="store_true",
                         help="also re-track the baseline with the reachable parameters held at the truth")
     args = parser.parse_args(argv)

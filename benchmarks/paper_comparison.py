@@ -98,12 +98,17 @@ def sequence_table(seq: str, summaries: list[dict]) -> str:
     return f"{seq}: medians over seeds {seeds}\n{format_table(header, rows)}{note}"
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--reuse", action="store_true", help="keep complete results files already there")
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """--seeds, --sequences, --runs-dir: which runs (``<runs-dir>/<seq>_seed<N>.h5``) a script reads."""
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--sequences", nargs="+", default=list(SEQUENCES), choices=SEQUENCES)
     parser.add_argument("--runs-dir", type=Path, default=REPO / "runs")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reuse", action="store_true", help="keep complete results files already there")
+    add_run_arguments(parser)
     args = parser.parse_args(argv)
 
     tables = []
