@@ -45,7 +45,13 @@ from paper_comparison import add_run_arguments, track  # noqa: E402
 
 from hoitrack_cli.capture import Capture  # noqa: E402
 from hoitrack_cli.config import load_config  # noqa: E402
-from hoitrack_cli.evaluate import FROM_FRAME, format_table, recompute_view_errors, tracking_models, truth_rows  # noqa: E402
+from hoitrack_cli.evaluate import (  # noqa: E402
+    FROM_FRAME,
+    format_table,
+    recompute_view_errors,
+    tracking_models,
+    truth_rows,
+)
 from hoitrack_cli.pipeline import plan_run  # noqa: E402
 from hoitrack_cli.render import ObservedMask  # noqa: E402
 from hoitrack_cli.results import read_groundtruth, read_results  # noqa: E402

@@ -64,13 +64,14 @@ Choices where the paper is vague (Section 4.2)
   fitted flip), the arm is flipped with probability ``flip_probability`` (default
   :data:`FLIP_PROBABILITY` = 0.5, so both branches stay in the set). Eq. 4's capture test then
   applies to the flipped pose as to any other. Only arms whose mirrored hand centre lands near
-  the stick are fitted at all, so a run whose free hands are far from it pays nothing. The object is the reason for the jump (a
-  mirrored hand that would hold it), so the baseline, which knows no object, has none; a hand
-  whose mirror is nowhere near the stick (``walk_stick``'s free left hand) is never flipped,
-  and no random number is drawn unless some hand qualifies, so such runs draw exactly the
-  stream they drew without flips. Over grasp seeds 0-23 the flips raised the median left-hand
-  contact accuracy from 0.24 to 0.87 and cut the median joint error from 141 to 97 mm; on
-  stick_trick seeds 0-11 the medians did not move (README, "How well it tracks").
+  the stick are fitted at all, so a run whose free hands are far from it pays nothing. The
+  object is the reason for the jump (a mirrored hand that would hold it), so the baseline,
+  which knows no object, has none; a hand whose mirror is nowhere near the stick
+  (``walk_stick``'s free left hand) is never flipped, and no random number is drawn unless
+  some hand qualifies, so such runs draw exactly the stream they drew without flips. Over
+  grasp seeds 0-23 the flips raised the median left-hand contact accuracy from 0.24 to 0.87
+  and cut the median joint error from 141 to 97 mm; on stick_trick seeds 0-11 the medians did
+  not move (README, "How well it tracks").
 - **The bound**: the paper redraws "until" the constraint holds; here at most ``max_tries``
   draws per particle and call (default :data:`DEFAULT_MAX_TRIES` = 50). A particle still failing
   keeps the **least-violating** of its draws (violation = ``sum over held hands of
@@ -547,7 +548,8 @@ class ConstrainedProposal:
         self.flip_probability = float(flip_probability)
         self.flip_within_mm = float(flip_within_mm)
         self.camera_centre = None if camera_centre is None else np.asarray(camera_centre, dtype=np.float64)
-        if self.flip_probability > 0 and object_context and (self.camera_centre is None or self.camera_centre.shape != (3,)):
+        flips = self.flip_probability > 0 and object_context
+        if flips and (self.camera_centre is None or self.camera_centre.shape != (3,)):
             raise ValueError("depth flips need the tracking view's camera_centre (3,)")
         self.dim = model.n_params
         self.object_context = bool(object_context)
@@ -667,7 +669,7 @@ class ConstrainedProposal:
         previous frame whose mirrored hand would be within ``flip_within_mm`` of the stick (the
         Eq. 4 distance of the fitted flip; module notes). Returns the poses (P, D) and the number
         of arms flipped. Draws one uniform per qualifying hand, none when no hand qualifies."""
-        from .depth_flip import flip_arms, mirrored_hand_centres
+        from .depth_flip import FLIP_DOFS, flip_arms, mirrored_hand_centres
 
         free = np.isnan(previous)
         if not free.any():
@@ -691,9 +693,12 @@ class ConstrainedProposal:
             return poses, 0
         flip = np.zeros_like(qualify)
         flip[qualify] = rng.random(int(qualify.sum())) < self.flip_probability
-        if not flip.any():
-            return poses, 0
-        return flip_arms(self.model, poses, flip, self.camera_centre, self.limits), int(flip.sum())
+        out = np.array(poses)
+        for k, side in enumerate(HANDS):  # each arm's fit depends on the trunk only, not the other arm
+            dofs = [self.model.param_index(f"{side}_{name}") for name in FLIP_DOFS]
+            rows = np.flatnonzero(flip[:, k])
+            out[np.ix_(rows, dofs)] = fitted[np.ix_(rows, dofs)]
+        return out, int(flip.sum())
 
     def _test(self, body, previous, held, layer):
         """Contact states of the draws and their constraint tests, with the violation score (mm)."""

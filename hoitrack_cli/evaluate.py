@@ -441,7 +441,8 @@ class Evaluation:
                                       "median": _median(self.object_axis_error)}}
         floor = None
         if self.truth_error is not None:
-            floor = {"mean": _mean(self.truth_error), "mean_from_frame_20": _mean(self.truth_error[frames >= FROM_FRAME])}
+            late = self.truth_error[frames >= FROM_FRAME]
+            floor = {"mean": _mean(self.truth_error), "mean_from_frame_20": _mean(late)}
         return {
             "file": str(self.path),
             "label": self.label,
