@@ -41,7 +41,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from paper_comparison import add_run_arguments, track  # noqa: E402
+from paper_comparison import add_run_arguments, run_path, track  # noqa: E402
 
 from hoitrack_cli.capture import Capture  # noqa: E402
 from hoitrack_cli.config import load_config  # noqa: E402
@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     for seq in args.sequences:
         per_seed = []
         for seed in args.seeds:
-            out = args.runs_dir / f"{seq}_seed{seed}.h5"
+            out = run_path(args.runs_dir, seq, seed)
             track(seq, seed, out, reuse=True)
             per_seed.append(sequence_errors(out, args.retrack, seed))
         names = list(per_seed[0])

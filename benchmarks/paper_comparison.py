@@ -98,6 +98,11 @@ def sequence_table(seq: str, summaries: list[dict]) -> str:
     return f"{seq}: medians over seeds {seeds}\n{format_table(header, rows)}{note}"
 
 
+def run_path(runs_dir: Path, seq: str, seed: int) -> Path:
+    """The results file of one sequence and seed: ``<runs-dir>/<seq>_seed<N>.h5``."""
+    return runs_dir / f"{seq}_seed{seed}.h5"
+
+
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """--seeds, --sequences, --runs-dir: which runs (``<runs-dir>/<seq>_seed<N>.h5``) a script reads."""
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -115,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     for seq in args.sequences:
         summaries = []
         for seed in args.seeds:
-            out = args.runs_dir / f"{seq}_seed{seed}.h5"
+            out = run_path(args.runs_dir, seq, seed)
             seconds = track(seq, seed, out, args.reuse)
             ev = load_evaluation(out, label=f"{seq} seed {seed}")
             summary = ev.summary()
