@@ -229,8 +229,9 @@ def recompute_view_errors(
         lazily, one frame at a time, so that each frame's masks serve every run.
     poses : ndarray of shape (F, D) or (N, F, D)
         N runs' poses of the same F frames.
-    stick_matrices : ndarray of shape (F, 4, 4), optional
-        The tracked stick, rendered with every run's body (see the module notes).
+    stick_matrices : ndarray of shape (F, 4, 4) or (N, F, 4, 4), optional
+        The stick rendered with the bodies (see the module notes): one for every run (the
+        tracked stick), or one per run (the true stick with the true pose, say).
     stick_cones : ndarray of shape (1, 4), optional
         Required with ``stick_matrices``.
 
@@ -246,8 +247,11 @@ def recompute_view_errors(
     n_frames = runs.shape[1]
     if stick_matrices is not None:
         stick_matrices = np.asarray(stick_matrices, dtype=np.float64)
-        if stick_matrices.shape != (n_frames, 4, 4):
-            raise ValueError(f"stick_matrices must have shape ({n_frames}, 4, 4), got {stick_matrices.shape}")
+        if stick_matrices.shape == (n_frames, 4, 4):
+            stick_matrices = np.broadcast_to(stick_matrices, (runs.shape[0], n_frames, 4, 4))
+        if stick_matrices.shape != (runs.shape[0], n_frames, 4, 4):
+            raise ValueError(f"stick_matrices must have shape ({n_frames}, 4, 4) or "
+                             f"({runs.shape[0]}, {n_frames}, 4, 4), got {stick_matrices.shape}")
     out = np.full((runs.shape[0], n_frames, len(cameras)), np.nan)
     count = 0
     for f, masks in enumerate(silhouettes):
@@ -256,8 +260,8 @@ def recompute_view_errors(
         if len(masks) != len(cameras):
             raise ValueError(f"silhouettes: frame {f} has {len(masks)} masks for {len(cameras)} cameras")
         observed = [m if isinstance(m, ObservedMask) else ObservedMask.from_mask(m) for m in masks]
-        stick = None if stick_matrices is None else stick_matrices[f]
         for r in range(runs.shape[0]):
+            stick = None if stick_matrices is None else stick_matrices[r, f]
             out[r, f] = view_errors(model, cameras, observed, runs[r, f], stick, stick_cones, ring_points)
         count += 1
     if count != n_frames:
@@ -544,11 +548,18 @@ def evaluate_results(
         model, stick_cones = tracking_models(capture, results)
         cameras = [capture.camera(v) for v in chosen]
         masks = ([capture.silhouette(v, int(f)) for v in chosen] for f in results.frames)
-        poses = np.stack([results.run(n).pose for n in names])
-        per_view = recompute_view_errors(model, cameras, masks, poses, results.object_matrix, stick_cones)
+        poses = [results.run(n).pose for n in names]
+        sticks = None if stick_cones is None else [results.object_matrix] * len(names)
+        with_truth = rows is not None and tuple(truth.param_names) == tuple(model.param_names)
+        if with_truth:  # the true pose as one more run, in the same pass over the masks
+            poses.append(truth.human_pose[rows])
+            if sticks is not None:
+                sticks.append(results.object_matrix if truth.object_matrix is None else truth.object_matrix[rows])
+        per_view = recompute_view_errors(model, cameras, masks, np.stack(poses), None if sticks is None else
+                                         np.stack(sticks), stick_cones)
         recomputed = dict(zip(names, per_view))
-        if rows is not None and tuple(truth.param_names) == tuple(model.param_names):
-            truth_error = _truth_eq7(model, cameras, capture, chosen, results, truth, rows, stick_cones)
+        if with_truth:
+            truth_error = mean_over_views(per_view[-1], chosen, chosen)
     runs = {}
     for name in names:
         run = results.run(name)
@@ -584,17 +595,6 @@ def evaluate_results(
         truth_contact=None if rows is None else truth.contact[rows],
         object_centre_error=centre, object_axis_error=axis, results=results, truth_error=truth_error,
     )
-
-
-def _truth_eq7(model, cameras, capture, chosen, results, truth, rows, stick_cones) -> np.ndarray:
-    """Eq. 7 per frame (F,) of the ground-truth pose, with the true stick when the truth has one
-    (else the tracked stick), on the evaluation's views and masks."""
-    matrices = None
-    if stick_cones is not None:
-        matrices = results.object_matrix if truth.object_matrix is None else truth.object_matrix[rows]
-    masks = ([capture.silhouette(v, int(f)) for v in chosen] for f in results.frames)
-    per_view = recompute_view_errors(model, cameras, masks, truth.human_pose[rows], matrices, stick_cones)
-    return mean_over_views(per_view, chosen, chosen)
 
 
 def stored_capture_path(results) -> Path | None:

@@ -108,6 +108,16 @@ def test_recomputed_eq7_matches_an_independent_dense_ray_casting():
     assert got.shape == (2, 3)
     assert np.abs(got[0] - expected).max() < 0.01
     assert np.abs(got[1]).max() < 0.01  # the true pose against its own silhouette
+    # One stick per run: the same sticks give the same errors; the truth's stick moved away
+    # (out of every view's silhouette) raises the truth's error only.
+    away = stick_matrix.copy()
+    away[:3, 3] += [0.0, 0.0, 3000.0]
+    per_run = recompute_view_errors(model, cameras, [observed], np.stack([estimate, truth])[:, None],
+                                    np.stack([stick_matrix, away])[:, None], stick.cones)
+    assert np.array_equal(per_run[0, 0], got[0]) and (per_run[1, 0] > got[1] + 0.02).all()
+    with pytest.raises(ValueError, match="stick_matrices must have shape"):
+        recompute_view_errors(model, cameras, [observed], truth[None], np.stack([stick_matrix] * 2)[:, None],
+                              stick.cones)
 
 
 def test_mean_over_views_is_heldout_error():
