@@ -73,6 +73,15 @@ def arm_indices(names, side: str) -> list[int]:
     return _indices(names, tuple(f"{side}_{part}" for part in ARM_PARTS))
 
 
+def reachable_groups(names, held_sides) -> dict[str, list[int]]:
+    """The parameters object context could inform, growing: the trunk, then the holding arms,
+    then both arms (indices into ``names``)."""
+    trunk = _indices(names, TRUNK_PREFIXES)
+    return {"root+torso": trunk,
+            "+held arms": trunk + [i for side in held_sides for i in arm_indices(names, side)],
+            "all but legs": trunk + arm_indices(names, "l") + arm_indices(names, "r")}
+
+
 def variants(names, baseline: np.ndarray, truth: np.ndarray, held_sides) -> dict[str, np.ndarray]:
     """The baseline's poses (F, D) with groups of parameters replaced by the truth (F, D)."""
     def substituted(index):
@@ -80,18 +89,14 @@ def variants(names, baseline: np.ndarray, truth: np.ndarray, held_sides) -> dict
         out[:, index] = truth[:, index]
         return out
 
-    trunk = _indices(names, TRUNK_PREFIXES)
-    held = trunk + [i for side in held_sides for i in arm_indices(names, side)]
-    both = trunk + arm_indices(names, "l") + arm_indices(names, "r")
-    return {"baseline": baseline, "root+torso": substituted(trunk), "+held arms": substituted(held),
-            "all but legs": substituted(both), "truth": truth}
+    groups = {name: substituted(index) for name, index in reachable_groups(names, held_sides).items()}
+    return {"baseline": baseline, **groups, "truth": truth}
 
 
 def oracle_groups(names, held_sides) -> dict[str, list[int]]:
     """The parameter groups that ``--retrack`` holds at the truth, by variant name."""
-    trunk = _indices(names, TRUNK_PREFIXES)
-    return {"retracked root+torso+held arms": trunk + [i for side in held_sides for i in arm_indices(names, side)],
-            "retracked all but legs": trunk + arm_indices(names, "l") + arm_indices(names, "r")}
+    groups = reachable_groups(names, held_sides)
+    return {"retracked root+torso+held arms": groups["+held arms"], "retracked all but legs": groups["all but legs"]}
 
 
 class TruthHeldFilter(HumanFilter):

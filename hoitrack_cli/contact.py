@@ -669,7 +669,7 @@ class ConstrainedProposal:
         previous frame whose mirrored hand would be within ``flip_within_mm`` of the stick (the
         Eq. 4 distance of the fitted flip; module notes). Returns the poses (P, D) and the number
         of arms flipped. Draws one uniform per qualifying hand, none when no hand qualifies."""
-        from .depth_flip import FLIP_DOFS, flip_arms, mirrored_hand_centres
+        from .depth_flip import flip_arms, flip_dofs, mirrored_hand_centres
 
         free = np.isnan(previous)
         if not free.any():
@@ -695,9 +695,8 @@ class ConstrainedProposal:
         flip[qualify] = rng.random(int(qualify.sum())) < self.flip_probability
         out = np.array(poses)
         for k, side in enumerate(HANDS):  # each arm's fit depends on the trunk only, not the other arm
-            dofs = [self.model.param_index(f"{side}_{name}") for name in FLIP_DOFS]
-            rows = np.flatnonzero(flip[:, k])
-            out[np.ix_(rows, dofs)] = fitted[np.ix_(rows, dofs)]
+            cells = np.ix_(np.flatnonzero(flip[:, k]), flip_dofs(self.model, side))
+            out[cells] = fitted[cells]
         return out, int(flip.sum())
 
     def _test(self, body, previous, held, layer):

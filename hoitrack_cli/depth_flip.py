@@ -37,6 +37,11 @@ FLIP_ITERATIONS = 8
 FLIP_DAMPING = 1e2  # Levenberg damping, mm^2 per rad^2: a large flip may take radians
 
 
+def flip_dofs(model: KinematicModel, side: str) -> list[int]:
+    """Indices of :data:`FLIP_DOFS` of ``side``'s arm ("l" or "r") in the model's parameters."""
+    return [model.param_index(f"{side}_{name}") for name in FLIP_DOFS]
+
+
 def ray_sphere_other_point(camera_centre: np.ndarray, point: np.ndarray, centre: np.ndarray, radius: np.ndarray,
                            relative_depth: np.ndarray) -> np.ndarray:
     """The point of ``point``'s viewing ray at ``radius`` from ``centre`` whose depth relative
@@ -129,7 +134,7 @@ def flip_arms(model: KinematicModel, poses: np.ndarray, flip: np.ndarray, camera
 
 def _fit_arm(model, poses, side, targets, limits, iterations) -> np.ndarray:
     """Damped Gauss-Newton on the arm's :data:`FLIP_DOFS` so its points reach ``targets`` (N, 3, 3)."""
-    dofs = np.array([model.param_index(f"{side}_{name}") for name in FLIP_DOFS])
+    dofs = np.array(flip_dofs(model, side))
     index = [model.point_index(f"{side}_{name}") for name in FLIP_CHAIN[1:]]
     n, k, eps = poses.shape[0], dofs.size, 1e-4
     low, high = limits[dofs, 0], limits[dofs, 1]
