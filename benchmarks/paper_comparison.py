@@ -37,6 +37,8 @@ METRICS = (
     ("Eq. 7 mean, all frames", ("eq7", "mean"), True, ".3f"),
     ("3D joint error mm", ("joint_error_mm", "all", "mean"), True, ".1f"),
     ("arm-joint error mm", ("joint_error_mm", "arms", "mean"), True, ".1f"),
+    ("  joint error along the tracking view's sight lines", ("joint_error_sight_mm", "along", "mean"), True, ".1f"),
+    ("  joint error across them (image plane)", ("joint_error_sight_mm", "across", "mean"), True, ".1f"),
     ("contact accuracy, left", ("contact_accuracy", "left"), False, ".3f"),
     ("contact accuracy, right", ("contact_accuracy", "right"), False, ".3f"),
     ("detection lag frames, left", ("detection_lag_frames", "left"), False, ".1f"),

@@ -151,9 +151,51 @@ def joint_errors(joints: np.ndarray, names: Sequence[str], truth: np.ndarray, tr
     missing = [n for n in wanted if n not in names or n not in truth_names]
     if missing or not wanted:
         raise ValueError(f"joint group {group!r}: points {', '.join(missing) or '(none)'} not in both")
-    ours = np.asarray(joints)[:, [list(names).index(n) for n in wanted]]
-    theirs = np.asarray(truth)[:, [list(truth_names).index(n) for n in wanted]]
+    ours, theirs = _paired_points(joints, names, truth, truth_names, wanted)
     return np.linalg.norm(ours - theirs, axis=-1).mean(axis=1)
+
+
+def _paired_points(joints, names, truth, truth_names, wanted) -> tuple[np.ndarray, np.ndarray]:
+    """The ``wanted`` points of the run and of the truth, both (F, W, 3), in that order."""
+    ours = np.asarray(joints, dtype=np.float64)[:, [list(names).index(n) for n in wanted]]
+    theirs = np.asarray(truth, dtype=np.float64)[:, [list(truth_names).index(n) for n in wanted]]
+    return ours, theirs
+
+
+def sight_line_errors(joints: np.ndarray, names: Sequence[str], truth: np.ndarray, truth_names: Sequence[str],
+                      camera_centre: np.ndarray) -> dict[str, np.ndarray]:
+    """The 3D error of every point both files name, split along and across the tracking view's
+    lines of sight, mean over the points per frame (mm).
+
+    A single view sees a point's position across its line of sight (the image plane) and hardly
+    its depth: a body moved along the rays keeps its silhouette up to a small change of scale.
+    The split shows how much of a single-view run's 3D error is that depth.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (F, J, 3)
+    names : sequence of J str
+    truth : ndarray of shape (F, K, 3)
+    truth_names : sequence of K str
+    camera_centre : ndarray of shape (3,)
+        The tracking view's centre (world mm); the line of sight of a point is the ray from
+        there through the *true* point.
+
+    Returns
+    -------
+    dict with ``along`` (``|e . u|``) and ``across`` (``|e - (e . u) u|``), each of shape (F,),
+    for the error ``e`` and the unit line of sight ``u`` of each point.
+    """
+    wanted = [n for n in names if n in truth_names]
+    if not wanted:
+        raise ValueError("no point is named in both the results and the ground truth")
+    ours, theirs = _paired_points(joints, names, truth, truth_names, wanted)
+    sight = theirs - np.asarray(camera_centre, dtype=np.float64)
+    sight /= np.linalg.norm(sight, axis=-1, keepdims=True)
+    error = ours - theirs
+    along = np.einsum("fji,fji->fj", error, sight)
+    across = np.linalg.norm(error - along[..., None] * sight, axis=-1)
+    return {"along": np.abs(along).mean(axis=1), "across": across.mean(axis=1)}
 
 
 def object_errors(matrices: np.ndarray, truth_matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -318,6 +360,9 @@ class RunEvaluation:
     contact_accuracy : ndarray of shape (2,), or None
         Left, right.
     detection_lag : list of 2 (int or None), or None
+    sight_error : dict of str to ndarray of shape (F,), or None
+        :func:`sight_line_errors` of the tracking view (``along``, ``across``); None without a
+        capture, a ground truth, or a single tracking view.
     """
 
     name: str
@@ -330,6 +375,7 @@ class RunEvaluation:
     joint_error: dict[str, np.ndarray] | None
     contact_accuracy: np.ndarray | None
     detection_lag: list[int | None] | None
+    sight_error: dict[str, np.ndarray] | None = None
 
     @property
     def best_error(self) -> np.ndarray:
@@ -354,9 +400,13 @@ class RunEvaluation:
         if self.joint_error is not None:
             joints = {group: {"mean": _mean(e), "median": _median(e), "mean_from_frame_20": _mean(e[late])}
                       for group, e in self.joint_error.items()}
+        sight = None
+        if self.sight_error is not None:
+            sight = {side: {"mean": _mean(e), "median": _median(e)} for side, e in self.sight_error.items()}
         return {
             "eq7": eq7,
             "joint_error_mm": joints,
+            "joint_error_sight_mm": sight,
             "contact_accuracy": None if self.contact_accuracy is None else dict(zip(HANDS, map(float, self.contact_accuracy))),
             "detection_lag_frames": None if self.detection_lag is None else dict(zip(HANDS, self.detection_lag)),
             "contact_frames": {h: int((self.contact_prob[:, k] > 0.5).sum()) for k, h in enumerate(HANDS)},
@@ -431,6 +481,9 @@ class Evaluation:
                   stored_mean, stored_mean_from_frame_20, recomputed_mean,
                   max_abs_diff}                       max over frames of |stored - recomputed|
             joint_error_mm: {all|torso|arms|hands|legs: {mean, median, mean_from_frame_20}} or null
+            joint_error_sight_mm: {along|across: {mean, median}} or null
+                                                      all points' error along / across the tracking
+                                                      view's lines of sight (its depth / image plane)
             contact_accuracy: {left, right} or null   fraction of frames, state = prob > 0.5
             detection_lag_frames: {left, right} or null   per hand: int or null (no grasp / never detected)
             contact_frames: {left, right}             frames with contact probability > 0.5
@@ -497,6 +550,18 @@ def truth_rows(frames: np.ndarray, truth_frames: np.ndarray) -> np.ndarray:
     return np.array([lookup[int(f)] for f in frames], dtype=np.int64)
 
 
+def tracking_view(results) -> str | None:
+    """The one view the human was tracked on (the stored config's ``views.human``), or None
+    when the config names several (or none can be read)."""
+    try:
+        human = (yaml.safe_load(results.config_yaml) or {}).get("views", {}).get("human")
+    except (yaml.YAMLError, AttributeError):
+        return None
+    if isinstance(human, list) and len(human) == 1:
+        human = human[0]
+    return human if isinstance(human, str) else None
+
+
 def evaluate_results(
     results,
     *,
@@ -560,11 +625,15 @@ def evaluate_results(
         recomputed = dict(zip(names, per_view))
         if with_truth:
             truth_error = mean_over_views(per_view[-1], chosen, chosen)
+    view = tracking_view(results)
+    sight_centre = None
+    if capture is not None and rows is not None and view in capture.views:
+        sight_centre = capture.camera(view).center
     runs = {}
     for name in names:
         run = results.run(name)
         stored_per_view = np.asarray(run.error_per_view)[:, [results.views.index(v) for v in chosen]]
-        joint_error = accuracy = lag = None
+        joint_error = accuracy = lag = sight = None
         if rows is not None:
             groups = ["all"] + [g for g in JOINT_GROUPS if all(n in results.joint_names and n in truth.joint_names
                                                                  for n in JOINT_GROUPS[g])]
@@ -572,6 +641,9 @@ def evaluate_results(
                            for g in groups}
             accuracy = contact_accuracy(run.contact_prob, truth.contact[rows])
             lag = detection_lag(run.contact_prob, truth.contact[rows], results.frames)
+            if sight_centre is not None:
+                sight = sight_line_errors(run.joints, results.joint_names, truth.joints[rows], truth.joint_names,
+                                          sight_centre)
         per_view = recomputed.get(name)
         runs[RUN_LABELS[name]] = RunEvaluation(
             name=RUN_LABELS[name],
@@ -584,6 +656,7 @@ def evaluate_results(
             joint_error=joint_error,
             contact_accuracy=accuracy,
             detection_lag=lag,
+            sight_error=sight,
         )
     centre = axis = None
     if rows is not None and results.object_matrix is not None and truth.object_matrix is not None:
@@ -713,6 +786,8 @@ TABLE_ROWS = (
     ("  arms, mean", ("joint_error_mm", "arms", "mean"), True, ".1f"),
     ("  hands, mean", ("joint_error_mm", "hands", "mean"), True, ".1f"),
     ("  legs, mean", ("joint_error_mm", "legs", "mean"), True, ".1f"),
+    ("  along the tracking view's sight lines, mean", ("joint_error_sight_mm", "along", "mean"), True, ".1f"),
+    ("  across them (its image plane), mean", ("joint_error_sight_mm", "across", "mean"), True, ".1f"),
     ("contact accuracy, left", ("contact_accuracy", "left"), False, ".3f"),
     ("contact accuracy, right", ("contact_accuracy", "right"), False, ".3f"),
     ("detection lag frames, left", ("detection_lag_frames", "left"), False, "d"),

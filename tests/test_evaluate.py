@@ -34,7 +34,9 @@ from hoitrack_cli.evaluate import (
     load_evaluation,
     mean_over_views,
     recompute_view_errors,
+    sight_line_errors,
     summary_table,
+    tracking_view,
 )
 from hoitrack_cli.geometry import make_transform
 from hoitrack_cli.models.body import body_model, standing_pose
@@ -225,6 +227,41 @@ def test_ground_truth_metrics_on_an_analytic_case(tmp_path):
     assert s["runs"]["object_context"]["eq7"]["mean"] == pytest.approx(np.mean(0.25 + 0.01 * np.arange(n)))
 
 
+def test_sight_line_split_on_an_analytic_case():
+    # Camera at (0, 0, -1000); true points on its optical axis and off it. A point moved along
+    # its own ray by 100 mm is all "along"; moved 30 mm sideways (perpendicular to the ray) is
+    # all "across"; a general error splits as its projections, |e|^2 = along^2 + across^2.
+    centre = np.array([0.0, 0.0, -1000.0])
+    truth = np.array([[[0.0, 0.0, 2000.0], [300.0, 400.0, 1000.0], [0.0, 0.0, 0.0]]])
+    ray = (truth[0, 1] - centre) / np.linalg.norm(truth[0, 1] - centre)
+    sideways = np.cross(ray, [0.0, 0.0, 1.0])
+    sideways /= np.linalg.norm(sideways)
+    ours = truth.copy()
+    ours[0, 0] += [0.0, 0.0, 100.0]  # along the optical axis = its ray
+    ours[0, 1] += 30.0 * sideways
+    ours[0, 2] += [30.0, 0.0, 40.0]  # on the axis: 40 along, 30 across
+    names = ("a", "b", "c")
+    split = sight_line_errors(ours, names, truth, names, centre)
+    assert split["along"] == pytest.approx([(100.0 + 0.0 + 40.0) / 3])
+    assert split["across"] == pytest.approx([(0.0 + 30.0 + 30.0) / 3])
+    # Only the points both name count, in either order.
+    split = sight_line_errors(ours[:, :2], ("a", "b"), truth[:, ::-1], ("c", "b", "a"), centre)
+    assert split["along"] == pytest.approx([50.0]) and split["across"] == pytest.approx([15.0])
+    with pytest.raises(ValueError, match="no point"):
+        sight_line_errors(ours, ("x", "y", "z"), truth, names, centre)
+
+
+def test_tracking_view_reads_the_stored_config():
+    class Stored:
+        def __init__(self, text):
+            self.config_yaml = text
+
+    assert tracking_view(Stored("views: {human: cam3}")) == "cam3"
+    assert tracking_view(Stored("views: {human: [cam2]}")) == "cam2"
+    assert tracking_view(Stored("views: {human: [cam2, cam3]}")) is None  # several: no one line of sight
+    assert tracking_view(Stored("views: [")) is None
+
+
 def test_ground_truth_without_the_results_frames_is_refused(tmp_path):
     model = body_model()
     poses = np.repeat(standing_pose(model)[None], 4, axis=0)
@@ -332,8 +369,13 @@ def test_evaluate_json_keys_and_text_table(tracked, tmp_path):
     assert ev["groundtruth_eq7"]["mean_from_frame_20"] is None  # 3 frames: none from frame 20
     assert set(ev["runs"]) == {"object_context", "baseline"}
     run = ev["runs"]["object_context"]
-    assert set(run) == {"eq7", "joint_error_mm", "contact_accuracy", "detection_lag_frames", "contact_frames",
-                        "flagged_frames"}
+    assert set(run) == {"eq7", "joint_error_mm", "joint_error_sight_mm", "contact_accuracy", "detection_lag_frames",
+                        "contact_frames", "flagged_frames"}
+    sight, joints = run["joint_error_sight_mm"], run["joint_error_mm"]["all"]
+    assert set(sight) == {"along", "across"} and set(sight["along"]) == {"mean", "median"}
+    # Each point's error is at least its along and its across part, and at most their sum.
+    assert max(sight["along"]["mean"], sight["across"]["mean"]) <= joints["mean"] + 1e-9
+    assert joints["mean"] <= sight["along"]["mean"] + sight["across"]["mean"] + 1e-9
     assert set(run["eq7"]) == {"mean", "mean_from_frame_20", "stored_mean", "stored_mean_from_frame_20",
                                "recomputed_mean", "max_abs_diff"}
     assert set(run["joint_error_mm"]) == {"all", *JOINT_GROUPS}
