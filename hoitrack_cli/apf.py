@@ -215,20 +215,40 @@ def beta_for_survival(errors: np.ndarray, target: float, beta_max: float = DEFAU
     finite = errors[np.isfinite(errors)]
     if finite.size == 0 or np.ptp(finite) == 0 or finite.size / errors.size <= target:
         return 0.0
-    if survival_rate(errors, beta_max) > target:
+    survival = _SurvivalCurve(errors)
+    if survival(beta_max) > target:
         return float(beta_max)
     low, high = 0.0, min(1.0 / np.ptp(finite), beta_max)
-    while survival_rate(errors, high) > target:  # terminates: survival(beta_max) <= target
+    while survival(high) > target:  # terminates: survival(beta_max) <= target
         low, high = high, min(2.0 * high, beta_max)
     for _ in range(_BISECTION_STEPS):
         middle = 0.5 * (low + high)
         if middle <= low or middle >= high or high - low <= 1e-12 * high:
             break
-        if survival_rate(errors, middle) > target:
+        if survival(middle) > target:
             low = middle
         else:
             high = middle
     return float(0.5 * (low + high))
+
+
+class _SurvivalCurve:
+    """:func:`survival_rate` of one checked error vector as a function of beta, for the ~50
+    evaluations of one bisection: the same arithmetic, step for step (so the same beta to the
+    last bit), without re-validating the errors and weights at every step."""
+
+    def __init__(self, errors: np.ndarray) -> None:
+        self.errors = errors
+        self.finite = np.isfinite(errors)
+        self.finite_errors = errors[self.finite]
+
+    def __call__(self, beta: float) -> float:
+        log_weights = np.full(self.errors.shape, -np.inf)
+        log_weights[self.finite] = -float(beta) * self.finite_errors
+        weights = np.exp(log_weights - log_weights.max())
+        weights = weights / weights.sum()
+        weights = weights / weights.sum()  # effective_sample_size normalises again: so do we
+        return float(1.0 / np.sum(weights * weights)) / self.errors.size
 
 
 # --------------------------------------------------------------------------------------------
