@@ -540,3 +540,40 @@ def test_standing_height_matches_sampled_cone_surfaces(frame):
     transforms = forward_kinematics(model, np.zeros((1, 10)))[0]
     # Sampling misses the true minimum by at most r (1 - cos(pi / n)) < 1e-5 mm.
     assert standing_height(model) == pytest.approx(-_lowest_surface_point(model, transforms), abs=1e-4)
+
+
+def _reference_forward_kinematics(model, params):
+    """The batched NumPy composition the compiled kernel replaced: per segment, the rest rotation
+    times ``geometry.axis_rotation_matrix`` of each DOF, the root by ``geometry.euler_to_matrix``,
+    then parent @ local down the tree."""
+    from hoitrack_cli.geometry import axis_rotation_matrix, euler_to_matrix
+
+    n = params.shape[0]
+    local = np.broadcast_to(model.rest_rotations, (n,) + model.rest_rotations.shape).copy()
+    for d in np.flatnonzero(model.dof_segments >= 0):
+        j = model.dof_segments[d]
+        local[:, j] = local[:, j] @ axis_rotation_matrix("xyz"[model.dof_axes[d]], model.dof_signs[d] * params[:, d])
+    out = np.zeros((n, model.n_segments, 4, 4))
+    out[..., 3, 3] = 1.0
+    for j, p in enumerate(model.parents):
+        if p < 0:
+            out[:, j, :3, :3] = euler_to_matrix(params[:, model.root_rotation], model.root_order) @ local[:, j]
+            out[:, j, :3, 3] = params[:, model.root_translation]
+        else:
+            out[:, j, :3, :3] = out[:, p, :3, :3] @ local[:, j]
+            out[:, j, :3, 3] = out[:, p, :3, 3] + out[:, p, :3, :3] @ model.offsets[j]
+    return out
+
+
+@pytest.mark.parametrize("which", ["body40", "hand"])
+def test_compiled_forward_kinematics_matches_the_numpy_composition(which):
+    from hoitrack_cli.models.body import body_model
+    from hoitrack_cli.models.hand import hand_model
+
+    model = body_model() if which == "body40" else hand_model()
+    rng = np.random.default_rng(7)
+    low, high = model.limits[:, 0], model.limits[:, 1]
+    params = rng.uniform(np.maximum(low, -3000.0), np.minimum(high, 3000.0), size=(64, model.n_params))
+    # Round-off only: a few products and sums per entry, positions of order 1e3 mm.
+    np.testing.assert_allclose(forward_kinematics(model, params), _reference_forward_kinematics(model, params),
+                               rtol=0, atol=1e-9)

@@ -52,7 +52,9 @@ import numpy as np
 
 from ..config import read_yaml_mapping
 from ..errors import ModelSpecError
-from ..geometry import axis_rotation_matrix, euler_to_matrix
+from numba import njit
+
+from ..geometry import euler_to_matrix
 
 _AXES = {"x": (0, 1.0), "y": (1, 1.0), "z": (2, 1.0), "-x": (0, -1.0), "-y": (1, -1.0), "-z": (2, -1.0)}
 _AXIS_LETTER = "xyz"
@@ -444,7 +446,10 @@ def _limits(where, key, value, degrees: bool) -> list[float]:
 def forward_kinematics(model: KinematicModel, params: np.ndarray) -> np.ndarray:
     """Segment-to-world transforms for a batch of parameter vectors.
 
-    Loops over segments (topological order), vectorised over particles.
+    Compiled (:func:`_forward_kinematics_kernel`): the tracker calls it for every particle draw
+    (some 50 times a frame), and the batched NumPy form spent most of its time building and
+    multiplying 3x3 arrays of 100 particles one DOF at a time. ``tests/oracle.py`` keeps that
+    NumPy form as the reference.
 
     Parameters
     ----------
@@ -455,33 +460,64 @@ def forward_kinematics(model: KinematicModel, params: np.ndarray) -> np.ndarray:
     -------
     ndarray of shape (P, J, 4, 4)
     """
-    params = _check_params(model, params)
-    n = params.shape[0]
-    transforms = np.zeros((n, model.n_segments, 4, 4))
-    transforms[..., 3, 3] = 1.0
-    local = _local_rotations(model, params)  # (P, J, 3, 3)
-    for j, p in enumerate(model.parents):
-        if p < 0:
-            rot = euler_to_matrix(params[:, model.root_rotation], model.root_order) @ local[:, j]
-            pos = params[:, model.root_translation]
-        else:
-            parent_rot = transforms[:, p, :3, :3]
-            rot = parent_rot @ local[:, j]
-            pos = transforms[:, p, :3, 3] + parent_rot @ model.offsets[j]
-        transforms[:, j, :3, :3] = rot
-        transforms[:, j, :3, 3] = pos
+    params = np.ascontiguousarray(_check_params(model, params))
+    transforms = np.zeros((params.shape[0], model.n_segments, 4, 4))
+    _forward_kinematics_kernel(
+        params, np.asarray(model.parents, dtype=np.int64), np.ascontiguousarray(model.rest_rotations, dtype=np.float64),
+        np.ascontiguousarray(model.offsets, dtype=np.float64), np.asarray(model.dof_segments, dtype=np.int64),
+        np.asarray(model.dof_axes, dtype=np.int64), np.asarray(model.dof_signs, dtype=np.float64),
+        np.asarray(model.root_translation, dtype=np.int64), np.asarray(model.root_rotation, dtype=np.int64),
+        np.array([_AXIS_LETTER.index(c) for c in model.root_order], dtype=np.int64), transforms,
+    )
     return transforms
 
 
-def _local_rotations(model: KinematicModel, params: np.ndarray) -> np.ndarray:
-    """Rest rotation times the DOF rotations of each segment, shape (P, J, 3, 3)."""
-    n = params.shape[0]
-    local = np.broadcast_to(model.rest_rotations, (n,) + model.rest_rotations.shape).copy()
-    for d in np.flatnonzero(model.dof_segments >= 0):
-        j = model.dof_segments[d]
-        axis = _AXIS_LETTER[model.dof_axes[d]]
-        local[:, j] = local[:, j] @ axis_rotation_matrix(axis, model.dof_signs[d] * params[:, d])
-    return local
+@njit(cache=True, nogil=True)
+def _rotate_columns(matrix, axis, angle):
+    """``matrix @ R_axis(angle)`` in place, for a 3x3 matrix (``geometry.axis_rotation_matrix``'s
+    convention: only the two columns other than ``axis`` change)."""
+    j, k = (axis + 1) % 3, (axis + 2) % 3
+    c, s = np.cos(angle), np.sin(angle)
+    for m in range(3):
+        a, b = matrix[m, j], matrix[m, k]
+        matrix[m, j] = a * c + b * s
+        matrix[m, k] = b * c - a * s
+
+
+@njit(cache=True, nogil=True)
+def _forward_kinematics_kernel(params, parents, rest, offsets, dof_segments, dof_axes, dof_signs,
+                               root_translation, root_rotation, root_axes, out):
+    """Fill ``out`` (P, J, 4, 4), zeros on entry, with the segment-to-world transforms.
+
+    Per particle: each segment's local rotation is its rest rotation times its DOF rotations in
+    DOF order; the root's world rotation is the intrinsic Euler product of ``root_axes``; every
+    other segment is its parent's transform times (local rotation, parent-frame offset).
+    """
+    n_segments = parents.shape[0]
+    local = np.empty((n_segments, 3, 3))
+    for p in range(params.shape[0]):
+        local[:] = rest
+        for d in range(dof_segments.shape[0]):
+            if dof_segments[d] >= 0:
+                _rotate_columns(local[dof_segments[d]], dof_axes[d], dof_signs[d] * params[p, d])
+        for j in range(n_segments):
+            world = out[p, j]
+            world[3, 3] = 1.0
+            parent = parents[j]
+            if parent < 0:
+                base = np.eye(3)
+                for n in range(3):
+                    _rotate_columns(base, root_axes[n], params[p, root_rotation[n]])
+                for m in range(3):
+                    world[m, 3] = params[p, root_translation[m]]
+            else:
+                base = out[p, parent, :3, :3]
+                for m in range(3):
+                    world[m, 3] = out[p, parent, m, 3] + (base[m, 0] * offsets[j, 0] + base[m, 1] * offsets[j, 1]
+                                                          + base[m, 2] * offsets[j, 2])
+            for m in range(3):
+                for c in range(3):
+                    world[m, c] = base[m, 0] * local[j, 0, c] + base[m, 1] * local[j, 1, c] + base[m, 2] * local[j, 2, c]
 
 
 def joint_positions(model: KinematicModel, transforms: np.ndarray) -> np.ndarray:
