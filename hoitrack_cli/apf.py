@@ -179,9 +179,9 @@ def survival_rate(errors: np.ndarray, beta: float) -> float:
     beta : float
         >= 0.
     """
-    errors = _check_errors(errors, "errors")
-    weights = normalise_log_weights(_log_weights(errors, float(beta)))
-    return effective_sample_size(weights) / errors.size
+    if not float(beta) >= 0.0:
+        raise ValueError(f"beta must be >= 0, got {beta!r}")
+    return _SurvivalCurve(_check_errors(errors, "errors"))(beta)
 
 
 def beta_for_survival(errors: np.ndarray, target: float, beta_max: float = DEFAULT_BETA_MAX) -> float:
@@ -233,9 +233,11 @@ def beta_for_survival(errors: np.ndarray, target: float, beta_max: float = DEFAU
 
 
 class _SurvivalCurve:
-    """:func:`survival_rate` of one checked error vector as a function of beta, for the ~50
-    evaluations of one bisection: the same arithmetic, step for step (so the same beta to the
-    last bit), without re-validating the errors and weights at every step."""
+    """The survival rate of one checked error vector as a function of beta >= 0: Eq. 3's
+    log-weights (:func:`_log_weights`), normalised by log-sum-exp as in
+    :func:`normalise_log_weights`, then ``ESS / P`` as in :func:`effective_sample_size` (which
+    normalises once more). Built once per bisection, so its ~50 evaluations do not re-validate
+    the errors and weights at every step."""
 
     def __init__(self, errors: np.ndarray) -> None:
         self.errors = errors
@@ -243,6 +245,8 @@ class _SurvivalCurve:
         self.finite_errors = errors[self.finite]
 
     def __call__(self, beta: float) -> float:
+        if self.finite_errors.size == 0:
+            return 1.0  # every weight zero: normalise_log_weights' uniform weights, ESS = P
         log_weights = np.full(self.errors.shape, -np.inf)
         log_weights[self.finite] = -float(beta) * self.finite_errors
         weights = np.exp(log_weights - log_weights.max())

@@ -293,6 +293,16 @@ def test_beta_for_constant_errors_is_zero():
     assert survival_rate(errors, 0.0) == pytest.approx(1.0)
 
 
+def test_survival_rate_of_impossible_particles_and_bad_beta():
+    # All +inf: every weight is zero, normalise_log_weights falls back to uniform weights: ESS = P.
+    assert survival_rate(np.full(10, np.inf), 3.0) == 1.0
+    # Some +inf: they carry no weight, whatever beta (here 2 of 8 finite and equal: ESS = 2).
+    assert survival_rate(np.r_[np.full(6, np.inf), 0.5, 0.5], 7.0) == pytest.approx(2 / 8)
+    for beta in (-1.0, np.nan):
+        with pytest.raises(ValueError, match="beta"):
+            survival_rate(np.ones(4), beta)
+
+
 def test_beta_capped_when_ties_at_the_minimum_keep_more_than_the_target():
     # 60 % of the particles share the smallest error: even beta -> inf keeps 60 % > 50 %.
     errors = np.concatenate([np.zeros(300), np.random.default_rng(0).uniform(0.1, 1.0, 200)])
