@@ -49,11 +49,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from ..config import read_yaml_mapping
 from ..errors import ModelSpecError
-from numba import njit
-
 from ..geometry import euler_to_matrix
 
 _AXES = {"x": (0, 1.0), "y": (1, 1.0), "z": (2, 1.0), "-x": (0, -1.0), "-y": (1, -1.0), "-z": (2, -1.0)}
@@ -448,8 +447,8 @@ def forward_kinematics(model: KinematicModel, params: np.ndarray) -> np.ndarray:
 
     Compiled (:func:`_forward_kinematics_kernel`): the tracker calls it for every particle draw
     (some 50 times a frame), and the batched NumPy form spent most of its time building and
-    multiplying 3x3 arrays of 100 particles one DOF at a time. ``tests/oracle.py`` keeps that
-    NumPy form as the reference.
+    multiplying 3x3 arrays of 100 particles one DOF at a time. ``tests/test_kinematic.py`` keeps
+    that NumPy form as the reference.
 
     Parameters
     ----------
