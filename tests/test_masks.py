@@ -35,6 +35,7 @@ from hoitrack_cli.io.masks import (
     load_mask_settings,
     median_background,
     settings_from_dict,
+    silhouette_from_foreground,
     subtract_background,
 )
 
@@ -202,16 +203,16 @@ def test_clip_background_when_the_subject_never_leaves(tmp_path, static_scene):
     for view in report.views:
         pairs = [(capture.silhouette(view.view, f), scene.silhouettes[view.view][f]) for f in range(scene.n_frames)]
         pooled.append(pooled_iou(pairs))
-        # The issue asks 0.95 per view. Measured pooled IoU: cam0 0.953, cam2 0.945, cam4 0.977,
-        # cam6 0.974 (mean of frames); cam2 misses by 0.005: tile grout inpainted across the
-        # never-seen hip reads as foreground there. Worst frame cam0 0.885 (under the raised arm).
-        assert pooled[-1] >= 0.94, (view.view, pooled[-1])
+        # The issue asks 0.95 per view. Measured pooled IoU: cam0 0.960, cam2 0.968, cam4 0.981,
+        # cam6 0.978 (before issue 19's fix: 0.953, 0.944, 0.977, 0.973; cam2's loss was a false
+        # region between the legs that hid itself from the estimate; clip_hidden_factor 1: cam0 0.936).
+        assert pooled[-1] >= 0.95, (view.view, pooled[-1])
         assert min(iou(a, b) for a, b in pairs) >= 0.85, view.view
         # Never seen: the pixels under the subject in every frame, grown by the dilation of the
         # masks (5 px kernel), so between the truth and three times it (measured 1.3-1.7 x).
         truth = scene.silhouettes[view.view].all(axis=0).mean()
         assert truth <= view.never_seen_fraction <= 3 * truth, (view.view, view.never_seen_fraction, truth)
-    assert np.mean(pooled) >= 0.95, pooled  # measured 0.962 (pooled per view 0.953, 0.944, 0.977, 0.973)
+    assert np.mean(pooled) >= 0.96, pooled  # measured 0.972 (0.962 before issue 19's fix)
     assert report.to_dict()["views"][0]["never_seen_fraction"] == report.views[0].never_seen_fraction
     # The defect reported: the median of the sequence bakes the still trunk into the background
     # (measured pooled IoU 0.14-0.25).
@@ -246,11 +247,41 @@ def test_clip_background_recovers_an_analytic_scene():
     assert never[block].all() and not never[~grown].any()  # never seen: the block, grown by the dilation
     error = np.abs(background.astype(float) - truth).max(axis=2)
     assert error[~never].max() <= 1.0  # seen pixels: their median, exact (no noise here)
-    # Inpainted pixels: a smooth guess of the ramp; measured max error 3 grey levels (Telea's
+    # Inpainted pixels: a smooth guess of the ramp; measured max error 9 grey levels (Telea's
     # weighting is not linear interpolation), far below the 30-level threshold.
     assert error[never].max() <= 10.0
     median = median_background(frames)
     assert np.abs(median[block].astype(float) - (40, 160, 40)).max() == 0  # the defect clip_background fixes
+
+
+def test_clip_background_sees_a_patch_the_inpainting_misses():
+    # The scene of the analytic test plus a brighter floor patch (+30 per channel: 52 grey levels
+    # from the ramp, between threshold 30 and 2 x 30) just below the limb's sweep, inside the first
+    # inpainted region and never covered. Inpainting guesses the ramp there, so the patch reads as
+    # foreground at the threshold in every frame; if that hid it, it would never be seen again
+    # and stay false foreground (the self-sustaining region of the static clip, issue 19).
+    h, w, n = 60, 80, 16
+    ramp = np.linspace(80.0, 160.0, w)[None, :, None] * np.ones((h, 1, 3)) + np.array([0.0, 10.0, 20.0])
+    patch = np.zeros((h, w), bool)
+    patch[42:46, 10:30] = True
+    truth = np.clip(ramp + 30.0 * patch[..., None], 0, 255).astype(np.uint8)
+    frames = np.repeat(truth[None], n, axis=0)
+    frames[:, 20:40, 30:46] = (40, 160, 40)
+    for i in range(n):
+        frames[i, 35:42, 5 * i:5 * i + 4] = (200, 30, 30)
+    for factor, patch_seen in ((2.0, True), (1.0, False)):  # the default; the masks' own threshold
+        settings = MaskSettings(min_component_px=0, clip_hidden_factor=factor)
+        background, never = clip_background(frames, settings)
+        error = np.abs(background.astype(float) - truth).max(axis=2)
+        false = sum(int((silhouette_from_foreground(subtract_background(f, background), settings) & patch).sum())
+                    for f in frames)
+        assert never[20:40, 30:46].all()  # the still block is found either way
+        if patch_seen:
+            assert not never[patch].any() and error[patch].max() <= 1.0 and false == 0
+        else:  # measured: the whole patch never seen, 31 grey levels off, false in all 16 frames
+            assert never[patch].all() and error[patch].min() >= 20.0 and false == n * patch.sum()
+    with pytest.raises(ValueError, match="clip_hidden_factor"):
+        MaskSettings(clip_hidden_factor=0.5)
 
 
 # --------------------------------------------------------------------------------------------

@@ -23,8 +23,15 @@ the hull silhouettes of the *unrefined* masks (one view's repair does not feed a
 2. holes are filled: pixels inside the hull silhouette **and** inside the filled outer contours of
    the mask (a hole enclosed by the mask); a notch open to the outside is not filled, since the
    hull silhouette is larger than the subject and would grow its outline. Known limit: a true
-   gap enclosed by the subject (an arm bent back to the hip) lies inside the fat hull too and is
-   filled (measured: 480 px, 15 % of the mask, in one of 16 true masks of the static clip).
+   gap enclosed by the subject (an arm bent back to the hip, the space between the legs) lies
+   inside the fat hull too and is filled. Measured on ``tests/rgb_capture.py``'s static clip
+   (4 views x 20 frames): on the true masks, filled gaps of 21-520 px (up to 18 % of a mask),
+   pooled IoU per view 1.000 -> 1.000, 0.955, 0.996, 0.948; on the masks of ``hoitrack masks``'
+   defaults 0.960, 0.968, 0.981, 0.978 -> 0.961, 0.923, 0.974, 0.923 (only cam0's 30 px holes
+   were real). Neither the size of a hole nor its colour distance from the clip background
+   (true gaps: median 5, 90th percentile 53 grey levels with the soft shadow; missed subject:
+   median 23) tells the two apart, so ``--refine hull`` suits damaged masks (holes punched by
+   a background-coloured shirt), not masks that are already good.
 
 **Agreement** (:func:`agreement`): IoU of ``v``'s mask and its hull silhouette. The hull silhouette
 is larger than the subject (a few views carve a convex-ish shell), so clean masks do not reach 1:

@@ -32,10 +32,21 @@ it), then each frame is compared with it as in ``plate``. The estimate, per view
    5 px), is **inpainted** from its surroundings (``cv2.inpaint``, Telea, radius
    ``inpaint_radius_px``): what the subject covers in every frame (a still trunk) is replaced by
    the scene around it, and differs from the frames there;
-3. in every round, ``clip_refine_iterations`` refinements: masks against the background, dilated
-   by ``clip_dilate_px``; per pixel, the median over the frames where it lies outside every
-   dilated mask; the pixels under a mask in every frame are **never seen** and are inpainted
-   from their surroundings;
+3. in every round, ``clip_refine_iterations`` refinements: the **hiding masks** against the
+   background -- the same test with the threshold raised to ``clip_hidden_factor`` times
+   ``threshold`` -- dilated by ``clip_dilate_px``; per pixel, the median over the frames where
+   it lies outside every dilated hiding mask; the pixels under a hiding mask in every frame are
+   **never seen**, and so are the pixels they enclose (the inside of a still trunk, whose
+   inpainted guess bleeds from the trunk's own colour while the region grows); the never-seen
+   pixels are inpainted from their surroundings. Why a higher threshold: the
+   inpainted guess is off by up to ~40 grey levels in front of texture (grout, the soft shadow,
+   the brightness field), so the floor there reads as foreground at ``threshold``; counted as
+   hidden it would never be seen again, stay inpainted and stay foreground (a false region that
+   sustains itself, e.g. between the legs). The subject differs from the scene by far more, and
+   the dilation covers its blurred outline. Measured on ``tests/rgb_capture.py``'s static clip
+   (4 views x 20 frames, seeds 0 and 1): before (the masks' own threshold, no filling of
+   enclosed pixels) pooled IoU 0.944-0.977 per view, now 0.960-0.981; factors 1.5 to 3 differ
+   by < 0.01 except one view at 1.5 (0.948);
 4. the rounds stop when the union of the masks changes by at most 0.5 % of its area, or after
    ``clip_rounds``.
 
@@ -129,7 +140,7 @@ import logging
 import os
 import re
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -259,6 +270,11 @@ class MaskSettings:
         ``clip``: dilation of the masks (odd kernel, pixels) before a pixel counts as seen.
     clip_rounds, clip_refine_iterations : int
         ``clip``: most growth rounds; refinements per round.
+    clip_hidden_factor : float
+        ``clip``: a pixel counts as hidden by the subject in a frame (left out of its background
+        median) where it differs from the current estimate by more than this times
+        ``threshold`` (shadows excepted); >= 1. 1 = the masks' own threshold (as before this
+        key existed, when the pixels enclosed by never-seen ones were not filled either).
     inpaint_radius_px : float
         ``clip``: the neighbourhood of ``cv2.inpaint``.
     open_px, close_px : int
@@ -301,6 +317,7 @@ class MaskSettings:
     clip_dilate_px: int = 5
     clip_rounds: int = 10
     clip_refine_iterations: int = 2
+    clip_hidden_factor: float = 2.0
     inpaint_radius_px: float = 5.0
     open_px: int = 0
     close_px: int = 3
@@ -330,6 +347,8 @@ class MaskSettings:
         for name in ("open_px", "close_px", "object_close_px", "clip_dilate_px"):
             if getattr(self, name) > 1 and getattr(self, name) % 2 == 0:
                 raise ValueError(f"{name}: kernel sizes must be odd (or 0 = none), got {getattr(self, name)}")
+        if not self.clip_hidden_factor >= 1.0:
+            raise ValueError(f"clip_hidden_factor: must be >= 1, got {self.clip_hidden_factor}")
         if not 0.0 < self.shadow_ratio < 1.0:
             raise ValueError(f"shadow_ratio: must be in (0, 1), got {self.shadow_ratio}")
         for name in ("min_component_fraction", "object_min_component_fraction"):
@@ -680,6 +699,14 @@ def _median_where_seen(frames: np.ndarray, hidden: np.ndarray, median: np.ndarra
     return out, never
 
 
+def _filled(mask: np.ndarray) -> np.ndarray:
+    """``mask`` (H, W) with its holes filled: the inside of its outer contours, bool (H, W)."""
+    out = np.zeros(mask.shape, dtype=np.uint8)
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(out, contours, -1, 1, thickness=cv2.FILLED)
+    return out.astype(bool)
+
+
 def _grow_region(masks: np.ndarray, settings: MaskSettings, first: bool) -> np.ndarray:
     """The region a round inpaints: the masks' union (its convex hull the first time), dilated."""
     union = masks.any(axis=0).astype(np.uint8)
@@ -707,7 +734,8 @@ def clip_background(frames: np.ndarray, settings: MaskSettings | None = None) ->
     -------
     background : ndarray of uint8, shape (H, W, 3)
     never_seen : ndarray of bool, shape (H, W)
-        Pixels under a mask in every frame: their background is inpainted, not observed.
+        Pixels under a (dilated) hiding mask in every frame: their background is inpainted, not
+        observed.
     """
     settings = MaskSettings() if settings is None else settings
     stack = np.asarray(frames)
@@ -717,15 +745,17 @@ def clip_background(frames: np.ndarray, settings: MaskSettings | None = None) ->
     if not masks.any():  # nothing moves: nothing tells the subject from the scene
         return median, never
     kernel = _ellipse(settings.clip_dilate_px) if settings.clip_dilate_px > 1 else None
+    hiding = replace(settings, threshold=settings.threshold * settings.clip_hidden_factor)
     previous = 0
     for round_ in range(settings.clip_rounds):
         # Inpaint a region larger than every mask: a trunk that never moves is replaced by the
         # scene around it and then differs from the frames.
         background = _inpaint(background, _grow_region(masks, settings, round_ == 0), settings.inpaint_radius_px)
         for _ in range(settings.clip_refine_iterations):
-            masks = _silhouettes(stack, background, settings)
-            hidden = masks if kernel is None else np.stack([cv2.dilate(m.astype(np.uint8), kernel) for m in masks])
-            estimate, never = _median_where_seen(stack, hidden.astype(bool), median)
+            hiders = _silhouettes(stack, background, hiding)
+            hidden = hiders if kernel is None else np.stack([cv2.dilate(m.astype(np.uint8), kernel) for m in hiders])
+            hidden = hidden.astype(bool) | _filled(hidden.all(axis=0))[None]  # the trunk's inside too
+            estimate, never = _median_where_seen(stack, hidden, median)
             background = _inpaint(estimate, never, settings.inpaint_radius_px)
         masks = _silhouettes(stack, background, settings)
         area = int(masks.any(axis=0).sum())
