@@ -8,6 +8,16 @@ each part into a cleared mask, then ``cv2.countNonZero`` of the mask and of its 
 observation. The baseline is handed the projected polygons for free (its projection is vectorised
 numpy over all particles, not timed), so the ratio is a lower bound of the kernel's advantage.
 
+Rates are **per thread**: the kernel runs on one numba thread (``{case}_evals_per_s``), then on
+two (``{case}_evals_per_s_2_threads``, and ``{case}_parallel_efficiency`` = the two-thread rate
+over twice the one-thread rate; omitted on a one-core machine); the baseline is single-threaded.
+``{case}_ratio_vs_opencv`` is the one-thread kernel rate over the baseline's, round by round.
+For the body, the mask pyramid (:mod:`hoitrack_cli.render.pyramid`) levels 1 and 2 are timed on
+one thread in the same rounds: ``body_{res}_level{k}_evals_per_s`` and ``..._speedup`` (over
+level 0, round by round). ``object_8_views_...`` times the object filter's layer (500 stick
+particles x 8 views of 640x480) as one call of ``overlap_counts_views`` against eight calls of
+``overlap_counts``, on the default threads.
+
 Usage::
 
     python benchmarks/bench_render.py [--particles 500] [--rounds 9] [--repeats 5]
@@ -30,7 +40,14 @@ from hoitrack_cli.core.camera import camera_looking_at
 from hoitrack_cli.models.body import body_model, standing_pose
 from hoitrack_cli.models.kinematic import clamp_to_limits, forward_kinematics
 from hoitrack_cli.models.stick import stick_model
-from hoitrack_cli.render.spans import DEFAULT_RING_POINTS, ObservedMask, overlap_counts, render_masks
+from hoitrack_cli.render.pyramid import MaskPyramid, level_camera
+from hoitrack_cli.render.spans import (
+    DEFAULT_RING_POINTS,
+    ObservedMask,
+    overlap_counts,
+    overlap_counts_views,
+    render_masks,
+)
 
 RESOLUTIONS = {"640x480": (640, 480), "1624x1224": (1624, 1224)}
 # A 60-degree horizontal field of view, the camera 4 m from the subject at chest height.
@@ -104,21 +121,35 @@ def rate(fn, n_evals: int, repeats: int) -> float:
     return n_evals / float(np.median(times))
 
 
-def measure_case(camera, model_name, n_particles, rounds, repeats, rng):
+def with_threads(n_threads: int, fn):
+    """``fn`` run on ``n_threads`` numba threads (the setting restored after)."""
+    def run():
+        previous = numba.get_num_threads()
+        numba.set_num_threads(n_threads)
+        try:
+            return fn()
+        finally:
+            numba.set_num_threads(previous)
+    return run
+
+
+def measure_case(camera, model_name, n_particles, rounds, repeats, rng, levels=()):
     """Kernel and baseline rates of one case, alternated round by round.
 
-    The machine is shared and noisy: alternating the two in rounds exposes both to the same
-    disturbances, and the per-round ratio is much steadier than either rate alone. Returns the
-    medians over rounds of the kernel rate, the baseline rate and their ratio, and the median
-    relative difference of the rendered areas.
+    The machine is shared and noisy: alternating the kernel (one thread, two threads, pyramid
+    levels) and the baseline in rounds exposes all to the same disturbances, and the per-round
+    ratios are much steadier than the rates alone. Returns a dict of medians over rounds, and
+    the median relative difference of the rendered areas against the baseline's.
     """
     transforms, cones, reference = make_particles(model_name, n_particles, rng)
     observed_mask = render_masks(camera, reference, cones)[0]
     observed_mask = cv2.dilate(observed_mask.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     observed = ObservedMask.from_mask(observed_mask)
+    pyramid = MaskPyramid.from_mask(observed_mask, n_levels=max(levels, default=0) + 1)
     polygons = outline_polygons(camera, transforms, cones, DEFAULT_RING_POINTS)
     observed_u8 = observed_mask.astype(np.uint8) * 255
     n_base = min(n_particles, 100)  # the baseline is slow; a subset gives its rate
+    two_threads = numba.config.NUMBA_NUM_THREADS >= 2
 
     def kernel():
         return overlap_counts(camera, transforms, cones, observed)
@@ -126,17 +157,56 @@ def measure_case(camera, model_name, n_particles, rounds, repeats, rng):
     def baseline():
         return opencv_counts(observed_mask.shape, polygons[:n_base], observed_u8)
 
-    kernel()  # compiles the kernel on a first run without a cache
-    kernel_rates, base_rates = [], []
+    timed = {"1": with_threads(1, kernel)}
+    if two_threads:
+        timed["2"] = with_threads(2, kernel)
+    for k in levels:
+        coarse, mask_k = level_camera(camera, k), pyramid.level(k)
+        timed[f"level{k}"] = with_threads(1, lambda coarse=coarse, mask_k=mask_k: overlap_counts(
+            coarse, transforms, cones, mask_k))
+    for fn in timed.values():
+        fn()  # compiles the kernel on a first run without a cache
+    rates = {name: [] for name in timed}
+    base_rates = []
     for _ in range(rounds):
-        kernel_rates.append(rate(kernel, n_particles, repeats))
+        for name, fn in timed.items():
+            rates[name].append(rate(fn, n_particles, repeats))
         base_rates.append(rate(baseline, n_base, 1))
-    ratios = np.array(kernel_rates) / np.array(base_rates)
+    one, base = np.array(rates["1"]), np.array(base_rates)
+    figures = {"evals_per_s": float(np.median(one)), "opencv_evals_per_s": float(np.median(base)),
+               "ratio_vs_opencv": float(np.median(one / base))}
+    if two_threads:
+        figures["evals_per_s_2_threads"] = float(np.median(rates["2"]))
+        figures["parallel_efficiency"] = float(np.median(np.array(rates["2"]) / (2.0 * one)))
+    for k in levels:
+        figures[f"level{k}_evals_per_s"] = float(np.median(rates[f"level{k}"]))
+        figures[f"level{k}_speedup"] = float(np.median(np.array(rates[f"level{k}"]) / one))
     # Agreement check: both renderers must see about the same silhouettes.
     _, area_k = overlap_counts(camera, transforms[:n_base], cones, observed)
     _, area_b = baseline()
-    area_rel = float(np.median(np.abs(area_k - area_b) / np.maximum(area_b, 1)))
-    return float(np.median(kernel_rates)), float(np.median(base_rates)), float(np.median(ratios)), area_rel, cones.shape[0]
+    figures["area_rel_diff_vs_opencv"] = float(np.median(np.abs(area_k - area_b) / np.maximum(area_b, 1)))
+    return figures, cones.shape[0]
+
+
+def measure_views(camera, n_particles, n_views, rounds, repeats, rng):
+    """One call for all views against one call per view: medians of the rates (evals/s) and their ratio."""
+    transforms, cones, reference = make_particles("stick", n_particles, rng)
+    observed = [ObservedMask.from_mask(render_masks(camera, reference, cones)[0])] * n_views
+    cameras = [camera] * n_views
+
+    def one_call():
+        return overlap_counts_views(cameras, transforms, cones, observed)
+
+    def per_view():
+        return [overlap_counts(c, transforms, cones, o) for c, o in zip(cameras, observed)]
+
+    one_call(), per_view()
+    fused, separate = [], []
+    for _ in range(rounds):
+        fused.append(rate(one_call, n_particles * n_views, repeats))
+        separate.append(rate(per_view, n_particles * n_views, repeats))
+    return {"one_call_evals_per_s": float(np.median(fused)), "per_view_calls_evals_per_s": float(np.median(separate)),
+            "one_call_speedup": float(np.median(np.array(fused) / np.array(separate)))}
 
 
 def main() -> None:
@@ -154,20 +224,31 @@ def main() -> None:
         focal = size[0] / (2.0 * np.tan(np.deg2rad(FOV_DEG) / 2.0))
         camera = camera_looking_at("bench", size, focal, CAMERA_CENTER, TARGET, dist=(-0.08, 0.02, 0.0, 0.0, 0.0))
         for model_name in ("body", "stick"):
-            kernel_rate, base_rate, ratio, area_rel, parts = measure_case(
-                camera, model_name, args.particles, args.rounds, args.repeats, rng)
+            case, parts = measure_case(camera, model_name, args.particles, args.rounds, args.repeats, rng,
+                                       levels=(1, 2) if model_name == "body" else ())
             key = f"{model_name}_{res_name}"
-            figures[f"{key}_evals_per_s"] = kernel_rate
-            figures[f"{key}_opencv_evals_per_s"] = base_rate
-            figures[f"{key}_ratio_vs_opencv"] = ratio
-            figures[f"{key}_area_rel_diff_vs_opencv"] = area_rel
-            rows.append((key, parts, kernel_rate, base_rate, ratio, area_rel))
+            figures.update({f"{key}_{name}": value for name, value in case.items()})
+            rows.append((key, parts, case))
+        if res_name == "640x480":
+            views = measure_views(camera, args.particles, 8, args.rounds, args.repeats, rng)
+            figures.update({f"object_8_views_{name}": value for name, value in views.items()})
 
-    print(f"# bench_render: {platform.processor() or platform.machine()}, numba threads {numba.get_num_threads()}, "
-          f"P={args.particles}, ring_points={DEFAULT_RING_POINTS}, medians of {args.rounds} rounds")
-    print(f"{'case':<20}{'parts':>6}{'kernel evals/s':>16}{'opencv evals/s':>16}{'ratio':>8}{'area diff':>11}")
-    for key, parts, k, b, ratio, diff in rows:
-        print(f"{key:<20}{parts:>6}{k:>16,.0f}{b:>16,.0f}{ratio:>8.1f}{diff:>10.1%}")
+    print(f"# bench_render: {platform.processor() or platform.machine()}, numba threads {numba.get_num_threads()} "
+          f"(layer {numba.config.THREADING_LAYER}), P={args.particles}, ring_points={DEFAULT_RING_POINTS}, "
+          f"medians of {args.rounds} rounds; kernel rates per thread")
+    print(f"{'case':<18}{'parts':>6}{'1 thread/s':>12}{'2 threads/s':>13}{'effic.':>8}{'opencv/s':>10}"
+          f"{'ratio':>7}{'area diff':>10}{'level 1':>9}{'level 2':>9}")
+    for key, parts, case in rows:
+        two = case.get("evals_per_s_2_threads", float("nan"))
+        effic = case.get("parallel_efficiency", float("nan"))
+        levels = "".join(f"{case[f'level{k}_speedup']:>8.2f}x" if f"level{k}_speedup" in case else f"{'':>9}"
+                         for k in (1, 2))
+        print(f"{key:<18}{parts:>6}{case['evals_per_s']:>12,.0f}{two:>13,.0f}{effic:>8.2f}"
+              f"{case['opencv_evals_per_s']:>10,.0f}{case['ratio_vs_opencv']:>7.1f}"
+              f"{case['area_rel_diff_vs_opencv']:>9.1%}{levels}")
+    print(f"object layer, 8 views x {args.particles} sticks at 640x480: one call "
+          f"{figures['object_8_views_one_call_evals_per_s']:,.0f} evals/s, one call per view "
+          f"{figures['object_8_views_per_view_calls_evals_per_s']:,.0f} ({figures['object_8_views_one_call_speedup']:.2f}x)")
     print()
     figures["numba_threads"] = numba.get_num_threads()
     figures["particles_per_call"] = args.particles

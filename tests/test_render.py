@@ -16,7 +16,13 @@ from hoitrack_cli.core.camera import Camera
 from hoitrack_cli.models.body import body_model, standing_pose
 from hoitrack_cli.models.kinematic import clamp_to_limits, forward_kinematics
 from hoitrack_cli.models.stick import stick_model
-from hoitrack_cli.render.spans import DEFAULT_RING_POINTS, ObservedMask, overlap_counts, render_masks
+from hoitrack_cli.render.spans import (
+    DEFAULT_RING_POINTS,
+    ObservedMask,
+    overlap_counts,
+    overlap_counts_views,
+    render_masks,
+)
 from hoitrack_cli.tracking.likelihood import iou_from_counts
 
 BODY = body_model()
@@ -363,6 +369,41 @@ def test_overlap_counts_equal_the_counts_of_the_rendered_masks():
             border = masks[:, 0].any(1) | masks[:, -1].any(1) | masks[:, :, 0].any(1) | masks[:, :, -1].any(1)
             touched_border += int(border.sum())
     assert touched_border >= 20  # clipping was exercised
+
+
+def test_one_call_over_views_equals_the_counts_of_each_views_masks():
+    # overlap_counts_views scores every (view, particle) pair in one compiled call: views of
+    # different sizes (the scratch rows are the tallest view's), and a view 65,536 pixels wide
+    # whose table is int32 (scored in a call of its own, its column put back in place). Each
+    # column must equal the counts of that view's own rendered masks.
+    rng = np.random.default_rng(8)
+    cameras = [subject_camera(rng, (160, 120), "a"), subject_camera(rng, (97, 201), "b"),
+               make_camera((65536, 3), 400.0, (3000.0, 0.0, 900.0), SUBJECT_CENTRE, name="wide"),
+               cropped_camera(rng, (64, 48), "c")]
+    transforms = body_parts(random_body_poses(rng, 9))
+    observed = [rng.random((camera.height, camera.width)) < 0.5 for camera in cameras]
+    prepared = [ObservedMask.from_mask(mask) for mask in observed]
+    assert prepared[2].prefix.dtype == np.int32 and prepared[0].prefix.dtype == np.uint16
+    inter, area = overlap_counts_views(cameras, transforms, BODY_CONES, prepared)
+    assert inter.shape == area.shape == (9, 4)
+    for v, camera in enumerate(cameras):
+        masks = render_masks(camera, transforms, BODY_CONES)
+        np.testing.assert_array_equal(area[:, v], masks.sum(axis=(1, 2)))
+        np.testing.assert_array_equal(inter[:, v], (masks & observed[v]).sum(axis=(1, 2)))
+    assert area[:, 2].sum() > 0 and area[:, 0].min() > 0  # the wide view sees the subject too
+
+
+def test_one_call_over_views_checks_every_view():
+    rng = np.random.default_rng(9)
+    cameras = [subject_camera(rng, (160, 120), "good"), subject_camera(rng, (160, 120), "bad")]
+    transforms = body_parts(random_body_poses(rng, 2))
+    masks = [ObservedMask.from_mask(np.zeros((120, 160), dtype=bool)), ObservedMask.from_mask(np.zeros((120, 161)))]
+    with pytest.raises(ValueError, match="'bad'"):
+        overlap_counts_views(cameras, transforms, BODY_CONES, masks)
+    with pytest.raises(ValueError, match="2 cameras but 1"):
+        overlap_counts_views(cameras, transforms, BODY_CONES, masks[:1])
+    inter, area = overlap_counts_views([], transforms, BODY_CONES, [])
+    assert inter.shape == area.shape == (2, 0)
 
 
 def test_clipped_parts_match_the_oracle():

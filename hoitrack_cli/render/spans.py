@@ -36,13 +36,17 @@ A part with any sampled point closer than :data:`hoitrack_cli.core.camera.MIN_DE
 plane is dropped: it contributes nothing. (Tracking cameras stand metres from the subject; a part
 straddling the camera plane does not occur there.)
 
-The numba kernels are compiled once and cached on disk (``cache=True``); particles are spread
-over the cores with ``prange``.
+The numba kernels are compiled once and cached on disk (``cache=True``). One call scores every
+(view, particle) pair of a layer (:func:`overlap_counts_views`): the pairs are spread over the
+cores with ``prange`` in one parallel region, and a parallel region costs far more to open than a
+particle to score on some threading layers. The mask pyramid of :mod:`hoitrack_cli.render.pyramid`
+runs the same kernels on coarser cameras and masks.
 """
 
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numba
@@ -83,7 +87,7 @@ class ObservedMask:
         return self.prefix.shape[0], self.prefix.shape[1] - 1
 
     @classmethod
-    def from_mask(cls, mask: np.ndarray) -> "ObservedMask":
+    def from_mask(cls, mask: np.ndarray) -> ObservedMask:
         """Parameters: mask : ndarray of bool, shape (H, W)."""
         mask = np.asarray(mask)
         if mask.ndim != 2:
@@ -103,11 +107,18 @@ def camera_vector(camera: Camera) -> np.ndarray:
     distorted]``: ``fold_r2`` is :func:`distortion_fold_r2`, ``distorted`` 1.0 when any
     distortion coefficient is non-zero.
     """
-    K = camera.K
-    extra = [distortion_fold_r2(tuple(camera.dist)), float(np.any(camera.dist != 0.0))]
-    return np.concatenate(
-        [[K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]], camera.dist, camera.R.ravel(), camera.t, camera.center, extra]
-    )
+    # Cached by value (a camera's arrays can be written in place): packing costs ~20 us, the key ~2.
+    return _camera_vector(camera.K.tobytes(), camera.dist.tobytes(), camera.R.tobytes(), camera.t.tobytes())
+
+
+@functools.lru_cache(maxsize=1024)
+def _camera_vector(K: bytes, dist: bytes, R: bytes, t: bytes) -> np.ndarray:
+    K, dist = np.frombuffer(K).reshape(3, 3), np.frombuffer(dist)
+    R, t = np.frombuffer(R).reshape(3, 3), np.frombuffer(t)
+    extra = [distortion_fold_r2(tuple(dist)), float(np.any(dist != 0.0))]
+    packed = np.concatenate([[K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]], dist, R.ravel(), t, -R.T @ t, extra])
+    packed.flags.writeable = False
+    return packed
 
 
 @functools.lru_cache(maxsize=256)  # a rig has a few lenses; np.roots costs ~20 us a call
@@ -138,8 +149,15 @@ def ring_constants(ring_points: int) -> np.ndarray:
     """
     if int(ring_points) != ring_points or ring_points < 4:
         raise ValueError(f"ring_points must be an integer of at least 4, got {ring_points!r}")
+    return _ring_constants(int(ring_points))
+
+
+@functools.lru_cache(maxsize=64)
+def _ring_constants(ring_points: int) -> np.ndarray:
     step = 2.0 * np.pi / ring_points
-    return np.array([ring_points, 1.0 / step, np.cos(step), np.sin(step), np.sqrt(step / np.sin(step))])
+    constants = np.array([ring_points, 1.0 / step, np.cos(step), np.sin(step), np.sqrt(step / np.sin(step))])
+    constants.flags.writeable = False
+    return constants
 
 
 def _check_inputs(transforms: np.ndarray, cones: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -149,8 +167,13 @@ def _check_inputs(transforms: np.ndarray, cones: np.ndarray) -> tuple[np.ndarray
         raise ValueError(f"Invalid transforms shape {transforms.shape}: expected (P, R, 4, 4).")
     if cones.ndim != 2 or cones.shape[1] != 4 or cones.shape[0] != transforms.shape[1]:
         raise ValueError(f"Invalid cones shape {cones.shape}: expected ({transforms.shape[1]}, 4).")
-    check_cones(cones)
+    _check_cones_once(cones.tobytes(), cones.shape[0])
     return transforms, cones
+
+
+@functools.lru_cache(maxsize=256)  # a model's cones are checked on every call: ~20 us, the key ~1
+def _check_cones_once(cones: bytes, n_parts: int) -> None:
+    check_cones(np.frombuffer(cones).reshape(n_parts, 4))
 
 
 def overlap_counts(
@@ -179,17 +202,61 @@ def overlap_counts(
     intersection : ndarray of int64, shape (P,)
     rendered : ndarray of int64, shape (P,)
     """
+    inter, area = overlap_counts_views([camera], transforms, cones, [observed], ring_points)
+    return inter[:, 0], area[:, 0]
+
+
+def overlap_counts_views(
+    cameras: Sequence[Camera],
+    transforms: np.ndarray,
+    cones: np.ndarray,
+    observed: Sequence[ObservedMask],
+    ring_points: int = DEFAULT_RING_POINTS,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`overlap_counts` of P particles in C views, in one compiled call.
+
+    Parameters
+    ----------
+    cameras : sequence of C cameras
+    transforms : ndarray of shape (P, R, 4, 4)
+    cones : ndarray of shape (R, 4)
+    observed : sequence of C observed masks, each the size of its camera
+
+    Returns
+    -------
+    intersection, rendered : ndarray of int64, shape (P, C)
+    """
     transforms, cones = _check_inputs(transforms, cones)
-    if observed.shape != (camera.height, camera.width):
-        raise ValueError(
-            f"observed mask {observed.shape[1]}x{observed.shape[0]} does not match camera "
-            f"{camera.name!r} size {camera.width}x{camera.height}"
-        )
+    if len(cameras) != len(observed):
+        raise ValueError(f"{len(cameras)} cameras but {len(observed)} observed masks")
+    for camera, mask in zip(cameras, observed):
+        if mask.shape != (camera.height, camera.width):
+            raise ValueError(
+                f"observed mask {mask.shape[1]}x{mask.shape[0]} does not match camera "
+                f"{camera.name!r} size {camera.width}x{camera.height}"
+            )
     ring = ring_constants(ring_points)
-    inter = np.zeros(transforms.shape[0], dtype=np.int64)
-    area = np.zeros(transforms.shape[0], dtype=np.int64)
-    _overlap_kernel(camera_vector(camera), camera.width, camera.height, transforms, cones, ring,
-                    observed.prefix, inter, area, _n_chunks(transforms.shape[0]))
+    n_particles, n_views = transforms.shape[0], len(cameras)
+    inter = np.zeros((n_particles, n_views), dtype=np.int64)
+    area = np.zeros((n_particles, n_views), dtype=np.int64)
+    if n_particles == 0 or n_views == 0:
+        return inter, area
+    cams = np.stack([camera_vector(camera) for camera in cameras])
+    sizes = np.array([[camera.width, camera.height] for camera in cameras], dtype=np.int64)
+    # One call for all views when their tables share a dtype (a homogeneous tuple for numba).
+    groups = {}
+    for v, mask in enumerate(observed):
+        groups.setdefault(mask.prefix.dtype, []).append(v)
+    for views in groups.values():
+        prefixes = tuple(observed[v].prefix for v in views)
+        if len(views) == n_views:
+            _overlap_kernel(cams, sizes, transforms, cones, ring, prefixes, inter, area, _n_chunks(inter.size))
+            continue
+        sub_inter = np.zeros((n_particles, len(views)), dtype=np.int64)
+        sub_area = np.zeros((n_particles, len(views)), dtype=np.int64)
+        _overlap_kernel(cams[views], sizes[views], transforms, cones, ring, prefixes, sub_inter, sub_area,
+                        _n_chunks(sub_inter.size))
+        inter[:, views], area[:, views] = sub_inter, sub_area
     return inter, area
 
 
@@ -208,14 +275,16 @@ def render_masks(
     transforms, cones = _check_inputs(transforms, cones)
     ring = ring_constants(ring_points)
     masks = np.zeros((transforms.shape[0], camera.height, camera.width), dtype=np.bool_)
+    if transforms.shape[0] == 0:
+        return masks
     _mask_kernel(camera_vector(camera), camera.width, camera.height, transforms, cones, ring, masks,
                  _n_chunks(transforms.shape[0]))
     return masks
 
 
-def _n_chunks(n_particles: int) -> int:
+def _n_chunks(n_items: int) -> int:
     # A few chunks per thread balance the load; each chunk allocates its scratch buffers once.
-    return max(1, min(n_particles, 4 * numba.get_num_threads()))
+    return max(1, min(n_items, 4 * numba.get_num_threads()))
 
 
 # --------------------------------------------------------------------------------------------
@@ -546,53 +615,64 @@ def _scratch(ring, height, n_parts):
 
 
 @njit(cache=True, parallel=True, fastmath=True, nogil=True)
-def _overlap_kernel(cam, width, height, transforms, cones, ring, prefix, inter_out, area_out, n_chunks):
+def _overlap_kernel(cams, sizes, transforms, cones, ring, prefixes, inter_out, area_out, n_chunks):
+    """Counts of every (view, particle) pair: item ``v * P + p``, chunks of consecutive items."""
     n_particles = transforms.shape[0]
+    n_items = n_particles * cams.shape[0]
     for chunk in prange(n_chunks):
-        lx, ly, lz, pu, pv, count, spans = _scratch(ring, height, cones.shape[0])
-        for p in range(chunk * n_particles // n_chunks, (chunk + 1) * n_particles // n_chunks):
-            lo, hi = _particle_spans(cam, width, height, transforms[p], cones, ring,
+        lx, ly, lz, pu, pv, count, spans = _scratch(ring, sizes[:, 1].max(), cones.shape[0])
+        for item in range(chunk * n_items // n_chunks, (chunk + 1) * n_items // n_chunks):
+            v = item // n_particles
+            p = item - v * n_particles
+            lo, hi = _particle_spans(cams[v], sizes[v, 0], sizes[v, 1], transforms[p], cones, ring,
                                      lx, ly, lz, pu, pv, count, spans)
-            inter = 0
-            area = 0
-            for r in range(lo, hi + 1):
-                n = count[r]
-                if n == 0:
-                    continue
-                count[r] = 0
-                a = spans[r, 0, 0]
-                b = spans[r, 0, 1]
-                if n == 1:  # the common case: one part in the row
-                    area += b - a + 1
-                    inter += np.int64(prefix[r, b + 1]) - np.int64(prefix[r, a])
-                    continue
-                if n == 2:  # the next most common (two legs, an arm beside the trunk): no sort
-                    a2 = spans[r, 1, 0]
-                    b2 = spans[r, 1, 1]
-                    if a2 < a:
-                        a, b, a2, b2 = a2, b2, a, b
-                    if a2 <= b + 1:  # overlapping or adjacent: one span
-                        b = max(b, b2)
-                    else:
-                        area += b2 - a2 + 1
-                        inter += np.int64(prefix[r, b2 + 1]) - np.int64(prefix[r, a2])
-                    area += b - a + 1
-                    inter += np.int64(prefix[r, b + 1]) - np.int64(prefix[r, a])
-                    continue
-                _sort_row(spans, r, n)
-                a = spans[r, 0, 0]
-                b = spans[r, 0, 1]
-                for i in range(1, n + 1):
-                    if i < n and spans[r, i, 0] <= b + 1:  # overlapping or adjacent: extend
-                        b = max(b, spans[r, i, 1])
-                        continue
-                    area += b - a + 1
-                    inter += np.int64(prefix[r, b + 1]) - np.int64(prefix[r, a])
-                    if i < n:
-                        a = spans[r, i, 0]
-                        b = spans[r, i, 1]
-            inter_out[p] = inter
-            area_out[p] = area
+            inter, area = _row_counts(prefixes[v], count, spans, lo, hi)
+            inter_out[p, v] = inter
+            area_out[p, v] = area
+
+
+@njit(cache=True, fastmath=True, nogil=True)
+def _row_counts(prefix, count, spans, lo, hi):
+    """``(|D & D^|, |D^|)`` of the union of the bucketed spans in rows lo..hi; clears their counts."""
+    inter = 0
+    area = 0
+    for r in range(lo, hi + 1):
+        n = count[r]
+        if n == 0:
+            continue
+        count[r] = 0
+        a = spans[r, 0, 0]
+        b = spans[r, 0, 1]
+        if n == 1:  # the common case: one part in the row
+            area += b - a + 1
+            inter += np.int64(prefix[r, b + 1]) - np.int64(prefix[r, a])
+            continue
+        if n == 2:  # the next most common (two legs, an arm beside the trunk): no sort
+            a2 = spans[r, 1, 0]
+            b2 = spans[r, 1, 1]
+            if a2 < a:
+                a, b, a2, b2 = a2, b2, a, b
+            if a2 <= b + 1:  # overlapping or adjacent: one span
+                b = max(b, b2)
+            else:
+                area += b2 - a2 + 1
+                inter += np.int64(prefix[r, b2 + 1]) - np.int64(prefix[r, a2])
+            area += b - a + 1
+            inter += np.int64(prefix[r, b + 1]) - np.int64(prefix[r, a])
+            continue
+        _sort_row(spans, r, n)
+        a = spans[r, 0, 0]
+        b = spans[r, 0, 1]
+        for i in range(1, n + 1):
+            if i < n and spans[r, i, 0] <= b + 1:  # overlapping or adjacent: extend
+                b = max(b, spans[r, i, 1])
+                continue
+            area += b - a + 1
+            inter += np.int64(prefix[r, b + 1]) - np.int64(prefix[r, a])
+            if i < n:
+                a = spans[r, i, 0]
+                b = spans[r, i, 1]
+    return inter, area
 
 
 @njit(cache=True, parallel=True, fastmath=True, nogil=True)

@@ -23,7 +23,13 @@ import numpy as np
 from numba import njit, prange
 
 from ..core.camera import Camera
-from ..render.spans import DEFAULT_RING_POINTS, ObservedMask, overlap_counts, render_masks
+from ..render.pyramid import MAX_LEVEL, MaskPyramid, level_camera
+from ..render.spans import (
+    DEFAULT_RING_POINTS,
+    ObservedMask,
+    overlap_counts_views,
+    render_masks,
+)
 
 
 def iou_from_counts(intersection: np.ndarray, rendered: np.ndarray, observed_area: int | np.ndarray) -> np.ndarray:
@@ -46,21 +52,26 @@ def iou_from_counts(intersection: np.ndarray, rendered: np.ndarray, observed_are
 
 def silhouette_errors(
     cameras: Sequence[Camera],
-    observed: Sequence[ObservedMask],
+    observed: Sequence[ObservedMask | MaskPyramid],
     transforms: np.ndarray,
     cones: np.ndarray,
     ring_points: int = DEFAULT_RING_POINTS,
+    level: int = 0,
 ) -> np.ndarray:
-    """``1 - IoU`` of every particle in every view.
+    """``1 - IoU`` of every particle in every view, all views in one compiled call.
 
     Parameters
     ----------
     cameras : sequence of C cameras
-    observed : sequence of C observed masks, matching the cameras' sizes
+    observed : sequence of C observed masks (ObservedMask or MaskPyramid), matching the cameras' sizes
     transforms : ndarray of shape (P, R, 4, 4)
         Part-to-world transforms of the rendered parts.
     cones : ndarray of shape (R, 4)
         ``(z0, z1, r0, r1)`` of each part.
+    level : int
+        Mask pyramid level (:mod:`hoitrack_cli.render.pyramid`): 0 is full resolution; k > 0 scores
+        on the grid reduced 2^k times (the level-k camera against the level-k mask, exact there),
+        and needs every observation to be a :class:`MaskPyramid` holding that level.
 
     Returns
     -------
@@ -68,11 +79,41 @@ def silhouette_errors(
     """
     if len(cameras) != len(observed):
         raise ValueError(f"{len(cameras)} cameras but {len(observed)} observed masks")
-    errors = np.empty((transforms.shape[0], len(cameras)))
-    for v, (camera, mask) in enumerate(zip(cameras, observed)):
-        inter, area = overlap_counts(camera, transforms, cones, mask, ring_points)
-        errors[:, v] = 1.0 - iou_from_counts(inter, area, mask.area)
-    return errors
+    masks = [_pyramid_level(mask, level, camera) for camera, mask in zip(cameras, observed)]
+    if level:
+        cameras = [level_camera(camera, level) for camera in cameras]
+    inter, area = overlap_counts_views(cameras, transforms, cones, masks, ring_points)
+    return 1.0 - iou_from_counts(inter, area, np.array([mask.area for mask in masks]))
+
+
+def _pyramid_level(mask: ObservedMask | MaskPyramid, level: int, camera: Camera) -> ObservedMask:
+    if isinstance(mask, MaskPyramid):
+        return mask.level(level)
+    if level:
+        raise ValueError(f"pyramid level {level} needs a MaskPyramid for camera {camera.name!r}, got an ObservedMask")
+    return mask
+
+
+def pyramid_schedule(n_layers: int, level: int, fine_layers: int = 1) -> tuple[int, ...]:
+    """Pyramid level of each annealing layer, coarse to fine.
+
+    Layers are numbered as the annealed particle filter runs them (layer 0 first, the broadest):
+    the last ``fine_layers`` run at full resolution (level 0), the ones before at ``level``. With
+    ``level = 0`` every layer is at full resolution (the paper's behaviour).
+
+    Returns
+    -------
+    tuple of int, length n_layers
+    """
+    for name, value in (("n_layers", n_layers), ("level", level), ("fine_layers", fine_layers)):
+        if isinstance(value, bool) or int(value) != value or value < 0:
+            raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+    if n_layers < 1:
+        raise ValueError(f"n_layers must be at least 1, got {n_layers!r}")
+    if level > MAX_LEVEL:
+        raise ValueError(f"level must be at most {MAX_LEVEL}, got {level!r}")
+    coarse = max(0, int(n_layers) - int(fine_layers))
+    return (int(level),) * coarse + (0,) * (int(n_layers) - coarse)
 
 
 def log_likelihood(errors: np.ndarray, beta: float) -> np.ndarray:
