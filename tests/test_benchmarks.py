@@ -47,8 +47,13 @@ def test_bench_track_prints_frames_per_second():
     )
     figures = _figures(result.stdout)
     for name in ("track_frames_per_s", "compare_frames_per_s", "single_thread_frames_per_s",
-                 "ratio_vs_single_thread", "object_stage_s_per_frame", "human_stage_s_per_frame"):
+                 "ratio_vs_single_thread", "parallel_efficiency", "track.object_s_per_frame",
+                 "track.human_s_per_frame", "track.kernel_human_s_per_frame", "track.human_overhead_ratio"):
         assert figures[name] > 0, name
+    # The stage breakdown nests: the kernel's share of the human stage is inside it, and the
+    # human filter makes the paper's 100 x 10 evaluations (plus the estimate's own) a frame.
+    assert figures["track.kernel_human_s_per_frame"] < figures["track.human_s_per_frame"]
+    assert figures["track.human_evaluations_per_frame"] >= 1000
 
 
 def test_context_ceiling_replaces_exactly_the_groups_context_can_reach():

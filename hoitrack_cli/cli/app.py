@@ -23,6 +23,12 @@ def _interrupted_at_start_up() -> NoReturn:
     raise SystemExit(130)
 
 
+from ..core.threads import apply_thread_policy
+
+# Before any module below imports numba: its OpenMP workers must not spin (core/threads.py);
+# batch's spawned workers inherit the variables. A user's own setting is kept.
+apply_thread_policy()
+
 try:
     import typer
 

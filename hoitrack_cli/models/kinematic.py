@@ -475,6 +475,37 @@ def forward_kinematics(model: KinematicModel, params: np.ndarray) -> np.ndarray:
     -------
     ndarray of shape (P, J, 4, 4)
     """
+    return _forward_kinematics(model, params, np.ones(model.n_segments, dtype=np.bool_))
+
+
+def chain_kinematics(model: KinematicModel, params: np.ndarray, segments) -> np.ndarray:
+    """:func:`forward_kinematics` of ``segments`` and their ancestors only.
+
+    For a caller that reads a few segments of many poses (the contact projection's hand points
+    of ~1700 probes a call): the transforms of those segments are bit-identical to
+    :func:`forward_kinematics`' (the same arithmetic along the same chain); every other
+    segment's entry is zeros.
+
+    Parameters
+    ----------
+    params : ndarray of shape (P, D)
+    segments : sequence of int
+        Segment indices.
+
+    Returns
+    -------
+    ndarray of shape (P, J, 4, 4)
+    """
+    needed = np.zeros(model.n_segments, dtype=np.bool_)
+    for j in segments:
+        j = int(j)
+        while j >= 0 and not needed[j]:
+            needed[j] = True
+            j = int(model.parents[j])
+    return _forward_kinematics(model, params, needed)
+
+
+def _forward_kinematics(model: KinematicModel, params: np.ndarray, needed: np.ndarray) -> np.ndarray:
     params = np.ascontiguousarray(_check_params(model, params))
     transforms = np.zeros((params.shape[0], model.n_segments, 4, 4))
     _forward_kinematics_kernel(
@@ -482,7 +513,7 @@ def forward_kinematics(model: KinematicModel, params: np.ndarray) -> np.ndarray:
         np.ascontiguousarray(model.offsets, dtype=np.float64), np.asarray(model.dof_segments, dtype=np.int64),
         np.asarray(model.dof_axes, dtype=np.int64), np.asarray(model.dof_signs, dtype=np.float64),
         np.asarray(model.root_translation, dtype=np.int64), np.asarray(model.root_rotation, dtype=np.int64),
-        np.array([_AXIS_LETTER.index(c) for c in model.root_order], dtype=np.int64), transforms,
+        np.array([_AXIS_LETTER.index(c) for c in model.root_order], dtype=np.int64), needed, transforms,
     )
     return transforms
 
@@ -501,8 +532,9 @@ def _rotate_columns(matrix, axis, angle):
 
 @njit(cache=True, nogil=True)
 def _forward_kinematics_kernel(params, parents, rest, offsets, dof_segments, dof_axes, dof_signs,
-                               root_translation, root_rotation, root_axes, out):
-    """Fill ``out`` (P, J, 4, 4), zeros on entry, with the segment-to-world transforms.
+                               root_translation, root_rotation, root_axes, needed, out):
+    """Fill ``out`` (P, J, 4, 4), zeros on entry, with the segment-to-world transforms of the
+    ``needed`` segments (J,) (closed under parents; the others stay zeros).
 
     Per particle: each segment's local rotation is its rest rotation times its DOF rotations in
     DOF order; the root's world rotation is the intrinsic Euler product of ``root_axes``; every
@@ -513,9 +545,11 @@ def _forward_kinematics_kernel(params, parents, rest, offsets, dof_segments, dof
     for p in range(params.shape[0]):
         local[:] = rest
         for d in range(dof_segments.shape[0]):
-            if dof_segments[d] >= 0:
+            if dof_segments[d] >= 0 and needed[dof_segments[d]]:
                 _rotate_columns(local[dof_segments[d]], dof_axes[d], dof_signs[d] * params[p, d])
         for j in range(n_segments):
+            if not needed[j]:
+                continue
             world = out[p, j]
             world[3, 3] = 1.0
             parent = parents[j]

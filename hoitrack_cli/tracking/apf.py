@@ -243,16 +243,25 @@ class _SurvivalCurve:
         self.errors = errors
         self.finite = np.isfinite(errors)
         self.finite_errors = errors[self.finite]
+        self.all_finite = self.finite_errors.size == errors.size
+        self.smallest = float(self.finite_errors.min()) if self.finite_errors.size else np.inf
+        self._buffer = np.empty(errors.shape)
 
     def __call__(self, beta: float) -> float:
         if self.finite_errors.size == 0:
             return 1.0  # every weight zero: normalise_log_weights' uniform weights, ESS = P
-        log_weights = np.full(self.errors.shape, -np.inf)
-        log_weights[self.finite] = -float(beta) * self.finite_errors
-        weights = np.exp(log_weights - log_weights.max())
-        weights = weights / weights.sum()
-        weights = weights / weights.sum()  # effective_sample_size normalises again: so do we
-        return float(1.0 / np.sum(weights * weights)) / self.errors.size
+        if not self.all_finite:
+            log_weights = np.full(self.errors.shape, -np.inf)
+            log_weights[self.finite] = -float(beta) * self.finite_errors
+            weights = np.exp(log_weights - log_weights.max())
+        else:  # the same numbers with fewer temporaries (the bisection calls this ~45 times)
+            weights = np.multiply(self.errors, -float(beta), out=self._buffer)
+            # max of -beta * e is -beta * min e exactly: rounding is monotone
+            np.subtract(weights, -float(beta) * self.smallest, out=weights)
+            np.exp(weights, out=weights)
+        np.divide(weights, weights.sum(), out=weights)
+        np.divide(weights, weights.sum(), out=weights)  # effective_sample_size normalises again: so do we
+        return float(1.0 / np.multiply(weights, weights, out=weights).sum()) / self.errors.size
 
 
 # --------------------------------------------------------------------------------------------
@@ -445,29 +454,23 @@ def reflect_into_limits(values: np.ndarray, limits: np.ndarray) -> np.ndarray:
     if values.ndim != 2:
         raise ValueError(f"Invalid values shape {values.shape}: expected (P, D).")
     limits = _check_limits(limits, values.shape[1])
+    low, high = limits[:, 0], limits[:, 1]
     out = values.copy()
-    for d, (low, high) in enumerate(limits):
-        out[:, d] = _reflect_column(values[:, d], float(low), float(high))
-    return out
-
-
-def _reflect_column(x: np.ndarray, low: float, high: float) -> np.ndarray:
-    outside = (x < low) | (x > high)  # False for NaN
+    outside = (values < low) | (values > high)  # False for NaN
     if not outside.any():
-        return x
-    far = x[outside]
-    if low == high:
-        folded = np.full(far.shape, low)
-    elif math.isfinite(low) and math.isfinite(high):
-        width = high - low
-        offset = np.mod(far - low, 2.0 * width)
-        folded = low + np.where(offset > width, 2.0 * width - offset, offset)
-    elif math.isfinite(low):
-        folded = 2.0 * low - far  # only values below low are outside
-    else:
-        folded = 2.0 * high - far
-    out = x.copy()
-    out[outside] = np.clip(folded, low, high)  # round-off of the fold can land an ulp outside
+        return out
+    # All columns at once, each entry with the arithmetic of its column's kind of limits.
+    rows, cols = np.nonzero(outside)
+    far, lo, hi = values[rows, cols], low[cols], high[cols]
+    both = np.isfinite(lo) & np.isfinite(hi)
+    width = np.where(both & (hi > lo), hi - lo, 1.0)  # 1: a column whose fold is not used
+    offset = np.mod(far - np.where(both, lo, 0.0), 2.0 * width)
+    folded = np.where(
+        lo == hi, lo,
+        np.where(both, lo + np.where(offset > width, 2.0 * width - offset, offset),
+                 np.where(np.isfinite(lo), 2.0 * lo - far, 2.0 * hi - far)),  # one limit: only its side is outside
+    )
+    out[rows, cols] = np.clip(folded, lo, hi)  # round-off of the fold can land an ulp outside
     return out
 
 

@@ -92,7 +92,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..models.kinematic import KinematicModel, forward_kinematics, joint_positions
+from ..models.kinematic import KinematicModel, chain_kinematics, forward_kinematics
 from .apf import diffuse
 
 HANDS = ("l", "r")
@@ -136,8 +136,17 @@ def hand_contact_points(model: KinematicModel, transforms: np.ndarray, side: str
     """
     segment, row, normal = palm_geometry(model, side)
     rotation = transforms[:, segment, :3, :3]
-    palm = joint_positions(model, transforms)[:, row]
+    palm = _site_point(model, transforms, row - model.n_segments)
     return palm + stick_radius * (rotation @ normal), rotation[:, :, 0].copy()
+
+
+def _site_point(model: KinematicModel, transforms: np.ndarray, site: int) -> np.ndarray:
+    """World position (P, 3) of one site: :func:`joint_positions`' row for it, with the same
+    arithmetic (bit-identical) but without the other joints and sites (the contact tests ask for
+    one palm of some 2000 poses ~50 times a frame)."""
+    segment = transforms[:, model.site_segments[[site]]]  # (P, 1, 4, 4)
+    point = np.einsum("psij,sj->psi", segment[..., :3, :3], model.site_positions[[site]]) + segment[..., :3, 3]
+    return point[:, 0]
 
 
 def stick_axis_points(stick_matrix: np.ndarray, coordinate: np.ndarray) -> np.ndarray:
@@ -394,8 +403,8 @@ def _contact_errors(model, transforms, contact, matrices, stick_radius) -> np.nd
     errors = np.full(contact.shape, np.nan)
     for k, side in enumerate(HANDS):
         held = ~np.isnan(contact[:, k])
-        if held.any():
-            points, _ = hand_contact_points(model, transforms[held], side, stick_radius)
+        if held.any():  # all rows' points, then the held ones: no copy of the (P, J, 4, 4) transforms
+            points = hand_contact_points(model, transforms, side, stick_radius)[0][held]
             target = stick_axis_points(matrices[held], contact[held, k])
             errors[held, k] = np.linalg.norm(points - target, axis=1)
     return errors
@@ -857,12 +866,14 @@ def project_onto_contacts(
 def _reach(model, poses, dofs, held, targets, stick_radius, limits, scale, iterations) -> np.ndarray:
     """Damped Gauss-Newton in whitened ``dofs`` so the held hands' contact points reach (N, 2, 3)."""
     n, k, eps = poses.shape[0], dofs.size, 1e-4
+    hands = [palm_geometry(model, side)[0] for side in HANDS]
     low, high = limits[dofs, 0], limits[dofs, 1]
     weight = held[:, :, None].astype(np.float64)  # free hands' residuals do not count
     for _ in range(iterations):
         probes = np.repeat(poses[:, None], k + 1, axis=1)  # (N, k + 1, D): the pose, then one probe per DOF
         probes[:, np.arange(1, k + 1), dofs] += eps * scale
-        transforms = forward_kinematics(model, probes.reshape(-1, poses.shape[1]))
+        # only the hands' chains: the hand points need nothing else (bit-identical to the full FK)
+        transforms = chain_kinematics(model, probes.reshape(-1, poses.shape[1]), hands)
         points = np.stack([hand_contact_points(model, transforms, side, stick_radius)[0] for side in HANDS], axis=1)
         points = points.reshape(n, k + 1, 2, 3) * weight[:, None]
         residual = (points[:, 0] - targets * weight).reshape(n, 6)
