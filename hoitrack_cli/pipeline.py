@@ -18,7 +18,8 @@ Two steps, so that every problem with the input is found before the long work st
 Reproducibility and resuming
 ----------------------------
 Every frame draws its randomness from its own streams, ``default_rng([seed, frame, stream])``
-(stream 0 the object, 1 the human, 2 the baseline), and the filters' particle sets are saved
+(stream 0 the object, 1 the human, 2 the baseline; ``[seed, frame, 4, run stream]`` the
+re-initialisation of a lost body, ``human.recovery``), and the filters' particle sets are saved
 with each row (``/checkpoint``). A resumed run restores them and continues with the next
 frame's streams, so it writes exactly the rows an uninterrupted run writes. The same config
 and seed give bit-identical datasets.
@@ -43,6 +44,7 @@ progress goes out through a callback (the CLI's tqdm bar).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import time
@@ -78,6 +80,7 @@ from .models.body import body_model
 from .models.kinematic import KinematicModel, forward_kinematics, joint_positions
 from .models.stick import STICK_PARAM_NAMES, stick_model, stick_pose_to_matrix
 from .render.spans import ObservedMask
+from .tracking.confidence import LossDetector, LossThresholds, ratios_names
 from .tracking.contact import hand_stick_distances
 from .tracking.tracker import (
     HumanFilter,
@@ -91,7 +94,7 @@ from .tracking.tracker import (
 log = logging.getLogger(__name__)
 
 RUN_BASELINE = "baseline"
-STREAM_OBJECT, STREAM_HUMAN, STREAM_BASELINE, STREAM_INIT = 0, 1, 2, 3
+STREAM_OBJECT, STREAM_HUMAN, STREAM_BASELINE, STREAM_INIT, STREAM_RECOVERY = 0, 1, 2, 3, 4
 DEFAULT_FPS = 30.0
 
 
@@ -546,6 +549,8 @@ class _Session:
         self.stick_cones = stick_model(plan.stick_length, plan.stick_radius).cones if plan.has_object else None
         self.object: ObjectFilter | None = None
         self.humans: dict[str, HumanFilter] = {}
+        self.detectors: dict[str, LossDetector] = {}
+        self.human_view_index = [plan.views.index(v) for v in plan.human_views]
 
     def start(self) -> None:
         """Build the filters from the plan's initial state (a new run)."""
@@ -568,6 +573,10 @@ class _Session:
                 self.object.restore({k: state[f"object.{k}"] for k in ("particles", "weights")})
             for run, human in self.humans.items():
                 human.restore({k: state[f"{run or 'human'}.{k}"] for k in ("particles", "weights")})
+                prefix = f"{run or 'human'}.confidence."
+                saved = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+                if saved:  # a checkpoint from before the loss detector starts it afresh
+                    self.detectors[run].restore(saved)
         except (KeyError, ValueError) as exc:
             raise ResultsFileError(f"{plan.output}: the saved filter state does not fit this run ({exc}); "
                                    "use --overwrite to start again") from None
@@ -593,9 +602,11 @@ class _Session:
                 move_with_object=cfg.contact.move_with_object, flip_probability=flips,
                 flip_within_mm=cfg.contact.flip_within_mm, search=cfg.human.search,
                 partitions=cfg.human.partitions.budgets(),
+                chamfer_weight=cfg.human.chamfer_weight, refine_steps=cfg.human.refine.steps,
             )
             self.humans[run] = HumanFilter(plan.model, self.human_cameras, pose, contact, plan.motion_std,
                                            plan.stick_length, plan.stick_radius, settings)
+            self.detectors[run] = LossDetector(_loss_thresholds(cfg.human.recovery), plan.fps)
 
     def _bootstrap(self, frame: int) -> np.ndarray:
         """``init.bootstrap``: search the first frame on ``plan.init.views`` from a standing pose
@@ -666,8 +677,10 @@ class _Session:
         for run, human in self.humans.items():
             stream = STREAM_HUMAN if run == RUN_MAIN else STREAM_BASELINE
             estimate = human.step(human_observed, stick, np.random.default_rng([seed, frame, stream]))
-            records[run] = self._run_record(estimate, stick, all_observed)
+            records[run] = self._checked(run, frame, estimate, self._run_record(estimate, stick, all_observed),
+                                         stick, human_observed, all_observed)
             state.update({f"{run or 'human'}.{k}": v for k, v in human.state().items()})
+            state.update({f"{run or 'human'}.confidence.{k}": v for k, v in self.detectors[run].state().items()})
         main = records[RUN_MAIN]
         report = {
             "error": main.error,
@@ -676,6 +689,70 @@ class _Session:
             "status": int(main.status),
         }
         return FrameRecord(frame=frame, runs=records, **object_fields), state, report
+
+    def _checked(self, run: str, frame: int, estimate: HumanFrame, record: RunRecord, stick: np.ndarray | None,
+                 human_observed: list[ObservedMask], all_observed: list[ObservedMask]) -> RunRecord:
+        """The frame's record with its confidence (:mod:`hoitrack_cli.tracking.confidence`), and with
+        ``human.recovery.enabled`` a lost body searched again (:meth:`_recover`)."""
+        detector, human = self.detectors[run], self.humans[run]
+        ess_fraction = estimate.ess / len(human.particles)
+        verdict = detector.assess(record.error_per_view[self.human_view_index], ess_fraction, record.joints)
+        recovery = self.plan.config.human.recovery
+        attempted = verdict.lost and recovery.enabled and detector.may_retry and not estimate.empty
+        if verdict.lost and recovery.enabled:
+            status = int(record.status) | Status.LOST
+            log.info("frame %d%s: body lost (%s)", frame, f" ({run})" if run else "", ratios_names(verdict.ratios))
+            found = self._recover(run, frame, estimate, stick, human_observed) if attempted else None
+            if found is not None:
+                record = self._run_record(found, stick, all_observed)
+                verdict = detector.assess(record.error_per_view[self.human_view_index], ess_fraction, None)
+                status |= 0 if verdict.lost else Status.RECOVERED
+                log.info("frame %d: %s (%s)", frame, "still lost" if verdict.lost else "recovered",
+                         ratios_names(verdict.ratios))
+            record = dataclasses.replace(record, status=status)
+        detector.accept(record.joints, record.pose, None if verdict.lost else float(verdict.terms[0]),
+                        np.asarray(record.contact, dtype=np.float64))
+        if attempted and verdict.lost:
+            detector.hold_off(recovery.retry_after)
+        return dataclasses.replace(record, confidence=verdict.confidence, confidence_terms=verdict.terms)
+
+    def _recover(self, run: str, frame: int, estimate: HumanFrame, stick: np.ndarray | None,
+                 human_observed: list[ObservedMask]) -> HumanFrame | None:
+        """Search a lost frame again on the tracking views (:mod:`hoitrack_cli.init.recovery`); when
+        the pose found fits better than the lost estimate, re-seed the filter there and return
+        it as the frame's estimate (its contact state: held hands kept where the fit allows,
+        :func:`~hoitrack_cli.init.recovery.recovered_contact`), else None."""
+        from .init.recovery import recover_pose, recovered_contact, recovery_starts
+        from .render.hull import default_hull_bounds
+
+        plan, human, detector = self.plan, self.humans[run], self.detectors[run]
+        settings = plan.config.human.recovery
+        error_fn = human.error_function(human_observed, stick)
+        masks = None
+        if len(plan.human_views) >= 2:
+            masks = [plan.capture.silhouette(v, frame) for v in plan.human_views]
+            if plan.capture.has_object_masks:
+                masks = [m & ~plan.capture.object_mask(v, frame) for m, v in zip(masks, plan.human_views)]
+        last_good = estimate.pose if detector.last_good_pose is None else detector.last_good_pose
+        starts = recovery_starts(plan.model, last_good, estimate.pose, self.human_cameras, masks,
+                                 default_hull_bounds(self.cameras))
+        stream = STREAM_HUMAN if run == RUN_MAIN else STREAM_BASELINE
+        rng = np.random.default_rng([plan.config.seed, frame, STREAM_RECOVERY, stream])
+        pose, report = recover_pose(plan.model, error_fn, starts, rng, settings.particles, settings.layers,
+                                    settings.std_factor)
+        log.info("frame %d: re-initialisation: error %.3f (lost estimate %.3f), %d evaluations, %.1f s",
+                 frame, report.error, estimate.error, report.evaluations, report.seconds)
+        contact, error = np.full(2, np.nan), report.error
+        if stick is not None and human.settings.object_context:
+            held = estimate.contact if detector.last_good_pose is None else detector.last_good_contact
+            pose, contact, error = recovered_contact(plan.model, pose, held, error_fn, stick,
+                                                     plan.stick_length, plan.stick_radius,
+                                                     plan.config.contact.threshold_mm, plan.motion_std)
+        if not error < estimate.error:
+            return None
+        human.reseed(pose, contact)
+        return dataclasses.replace(estimate, pose=pose, contact=contact, contact_prob=np.isfinite(contact) * 1.0,
+                                   error=error)
 
     def _run_record(self, estimate: HumanFrame, stick: np.ndarray | None, observed: list[ObservedMask]) -> RunRecord:
         plan = self.plan
@@ -745,6 +822,12 @@ class _HandSession:
         return FrameRecord(frame=frame, runs={RUN_MAIN: record}), state, report
 
 
+def _loss_thresholds(recovery) -> LossThresholds:
+    """The loss detector's thresholds from ``human.recovery``."""
+    return LossThresholds(fit_max=recovery.fit_max, fit_ratio=recovery.fit_ratio, spread_max=recovery.spread_max,
+                          ess_min=recovery.ess_min, speed_max_mm_s=recovery.speed_max_mm_s, window=recovery.window)
+
+
 def frame_status(estimate: HumanFrame) -> Status:
     """The ``/human/status`` flags of one frame's estimate."""
     status = Status.OK
@@ -773,6 +856,8 @@ def summarise(plan: RunPlan, *, resumed_from: int, seconds: float, tracked: int)
             "mean_error_from_frame_20": _finite_mean(run.error[results.frames >= 20]),
             "flagged_frames": int(flagged.sum()),
             "rejection_bound_frames": int(((run.status & Status.REJECTION_BOUND) != 0).sum()),
+            "lost_frames": int(((run.status & Status.LOST) != 0).sum()),
+            "recovered_frames": int(((run.status & Status.RECOVERED) != 0).sum()),
             "contact_frames": {"left": int(held[:, 0].sum()), "right": int(held[:, 1].sum())},
         }
     summary = {

@@ -369,7 +369,11 @@ def test_evaluate_json_keys_and_text_table(tracked, tmp_path):
     assert set(ev["runs"]) == {"object_context", "baseline"}
     run = ev["runs"]["object_context"]
     assert set(run) == {"eq7", "joint_error_mm", "joint_error_sight_mm", "contact_accuracy", "detection_lag_frames",
-                        "contact_frames", "flagged_frames"}
+                        "contact_frames", "flagged_frames", "lost_frames", "recovered_frames", "judged_lost_frames",
+                        "lost_by_truth_frames", "confidence"}
+    # The joint error's lost frames (> 150 mm) are counted against the truth; recovery was off.
+    assert run["lost_frames"] == run["recovered_frames"] == 0 and 0 <= run["lost_by_truth_frames"] <= 3
+    assert set(run["confidence"]) == {"mean", "min"} and 0 <= run["confidence"]["min"] <= 1
     sight, joints = run["joint_error_sight_mm"], run["joint_error_mm"]["all"]
     assert set(sight) == {"along", "across"} and set(sight["along"]) == {"mean", "median"}
     # Each point's error is at least its along and its across part, and at most their sum.

@@ -155,11 +155,13 @@ def test_plain_h5py_sees_the_documented_names(tmp_path):
     with h5py.File(path, "r") as f:
         assert set(f) == {"frames", "object", "human", "eval"}
         assert set(f["object"]) == {"pose", "matrix", "ess", "error"}
-        assert set(f["human"]) == {"pose", "joints", "contact", "contact_prob", "status", "ess", "rejections"}
+        assert set(f["human"]) == {"pose", "joints", "contact", "contact_prob", "status", "ess", "rejections",
+                                   "confidence", "confidence_terms"}
         assert set(f["eval"]) == {"error", "error_per_view"}
         shapes = {"frames": (5,), "object/pose": (5, 6), "object/matrix": (5, 4, 4), "human/pose": (5, 40),
                   "human/joints": (5, 15, 3), "human/contact": (5, 2), "human/contact_prob": (5, 2),
-                  "human/status": (5,), "eval/error": (5,), "eval/error_per_view": (5, 4)}
+                  "human/status": (5,), "eval/error": (5,), "eval/error_per_view": (5, 4),
+                  "human/confidence": (5,), "human/confidence_terms": (5, 4)}
         for name, shape in shapes.items():
             dataset = f[name]
             assert dataset.shape == shape, name
@@ -173,6 +175,8 @@ def test_plain_h5py_sees_the_documented_names(tmp_path):
         assert list(f["object/pose"].attrs["names"]) == OBJECT_NAMES
         assert list(f["eval/error_per_view"].attrs["views"]) == VIEWS
         assert list(f["eval/error"].attrs["views"]) == HELDOUT
+        assert list(f["human/confidence_terms"].attrs["names"]) == ["fit", "view_spread", "ess_fraction",
+                                                                    "joint_speed_mm_s"]
         attrs = f.attrs
         assert attrs["schema_version"] == 1 and attrs["units"] == "mm" and "Z up" in attrs["conventions"]
         assert attrs["seed"] == 7 and attrs["config"] == CONFIG and attrs["version"] == "0.1.0"
@@ -223,20 +227,23 @@ def test_without_object(tmp_path):
 
 
 def test_status_codes_are_documented_and_round_trip(tmp_path):
-    assert [s.value for s in Status] == [1, 2, 4] and Status.OK == 0
+    # Bits are never renumbered: the three first ones, then the loss detector's (issue 16).
+    assert [s.value for s in Status] == [1, 2, 4, 8, 16] and Status.OK == 0
     assert Status.REJECTION_BOUND | Status.EMPTY_SILHOUETTE == 3
+    assert Status.LOST == 8 and Status.RECOVERED == 16
     path = write(tmp_path / "r.h5", records(n=8))
     with h5py.File(path, "r") as f:
         status = f["human/status"]
-        assert list(status.attrs["flag_masks"]) == [1, 2, 4]
-        assert status.attrs["flag_meanings"].split() == ["rejection_bound", "empty_silhouette", "degenerate_weights"]
+        assert list(status.attrs["flag_masks"]) == [1, 2, 4, 8, 16]
+        assert status.attrs["flag_meanings"].split() == ["rejection_bound", "empty_silhouette", "degenerate_weights",
+                                                         "lost", "recovered"]
         assert "0 = ok" in status.attrs["description"]
     codes = read_results(path).human.status
     np.testing.assert_array_equal(codes, np.arange(8))
     assert Status(int(codes[5])) == Status.REJECTION_BOUND | Status.DEGENERATE_WEIGHTS
     # Codes outside the flags are refused (they would mean nothing to a reader).
     base = records(n=1)[0]
-    for bad in (8, -1, 1.0, True):
+    for bad in (32, -1, 1.0, True):
         rec = FrameRecord(frame=0, runs={"": RunRecord(pose=np.zeros(40), joints=np.zeros((15, 3)), status=bad)},
                           object_pose=base.object_pose, object_matrix=base.object_matrix)
         with ResultsWriter.create(tmp_path / "bad.h5", **layout(), overwrite=True) as writer:

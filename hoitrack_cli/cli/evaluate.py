@@ -13,7 +13,8 @@ registers them::
     evaluations   list, one per file: Evaluation.summary() (hoitrack_cli.evaluation.evaluate): file, label,
                   complete, frames, first_frame, last_frame, capture, groundtruth, views, eq7_heldout, object,
                   runs: {object_context, baseline}: {eq7, joint_error_mm, contact_accuracy,
-                  detection_lag_frames, contact_frames, flagged_frames}
+                  detection_lag_frames, contact_frames, flagged_frames, lost_frames, recovered_frames,
+                  judged_lost_frames, lost_by_truth_frames, confidence}
     comparisons   list of {run, reference, ratios: {eq7.mean, eq7.mean_from_frame_20,
                   joint_error_mm.all.mean, joint_error_mm.arms.mean}}: run / reference
     plots         list of the PNG paths written (--plot), else []

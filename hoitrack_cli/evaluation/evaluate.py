@@ -39,6 +39,12 @@ Evaluating a results file
   ``object_context`` and ``baseline``, as it always did.
 - **Ratios** are ``run / reference`` of an error (below 1: the run is better).
 - **Frames from 20**: means over capture frame indices >= 20, the paper's "after 20 frames".
+- **Lost frames.** Three counts per run: ``lost_frames`` and ``recovered_frames``, the frames
+  the run's loss detector flagged ``lost`` / ``recovered`` in ``/human/status``
+  (``human.recovery.enabled``); ``judged_lost_frames``, the frames whose stored confidence is 0
+  (the detector's verdict, recorded with recovery on or off; null for a file without
+  ``/human/confidence``); and with ground truth ``lost_by_truth_frames``, the frames whose mean
+  3D joint error exceeds :data:`LOST_MM` (150 mm, the issue's definition of a lost body).
 """
 
 from __future__ import annotations
@@ -52,6 +58,7 @@ import numpy as np
 import yaml
 
 from ..core.camera import Camera
+from ..io.results.runs import Status
 from ..models.kinematic import KinematicModel, forward_kinematics
 from ..render.spans import DEFAULT_RING_POINTS, ObservedMask
 from ..tracking.likelihood import silhouette_errors
@@ -335,6 +342,8 @@ def mean_over_views(errors_per_view: np.ndarray, views: Sequence[str], chosen: S
 # Evaluating a results file
 
 FROM_FRAME = 20
+LOST_MM = 150.0
+"""A frame whose mean 3D joint error exceeds this (mm) counts as lost (``lost_by_truth_frames``)."""
 """Means "from frame 20" run over capture frame indices >= this (the paper's "after 20 frames")."""
 
 RUN_MAIN_NAME = ""
@@ -372,6 +381,8 @@ class RunEvaluation:
     sight_error : dict of str to ndarray of shape (F,), or None
         :func:`sight_line_errors` of the tracking view (``along``, ``across``); None without a
         capture, a ground truth, or a single tracking view.
+    confidence : ndarray of shape (F,), or None
+        The loss detector's stored confidence (all NaN for a file written before it).
     """
 
     name: str
@@ -385,6 +396,7 @@ class RunEvaluation:
     contact_accuracy: np.ndarray | None
     detection_lag: list[int | None] | None
     sight_error: dict[str, np.ndarray] | None = None
+    confidence: np.ndarray | None = None
 
     @property
     def best_error(self) -> np.ndarray:
@@ -420,6 +432,23 @@ class RunEvaluation:
             "detection_lag_frames": None if self.detection_lag is None else dict(zip(HANDS, self.detection_lag)),
             "contact_frames": {h: int((self.contact_prob[:, k] > 0.5).sum()) for k, h in enumerate(HANDS)},
             "flagged_frames": int((np.asarray(self.status) != 0).sum()),
+            **self._loss_summary(),
+        }
+
+    def _loss_summary(self) -> dict[str, Any]:
+        """The lost-frame counts and the confidence (see the module docstring, "Lost frames")."""
+        status = np.asarray(self.status)
+        confidence = None if self.confidence is None else np.asarray(self.confidence, dtype=np.float64)
+        known = confidence is not None and bool(np.isfinite(confidence).any())
+        truth_lost = None
+        if self.joint_error is not None:
+            truth_lost = int((np.nan_to_num(self.joint_error["all"], nan=np.inf) > LOST_MM).sum())
+        return {
+            "lost_frames": int(((status & Status.LOST) != 0).sum()),
+            "recovered_frames": int(((status & Status.RECOVERED) != 0).sum()),
+            "judged_lost_frames": int((confidence == 0).sum()) if known else None,
+            "lost_by_truth_frames": truth_lost,
+            "confidence": {"mean": _mean(confidence), "min": float(np.nanmin(confidence))} if known else None,
         }
 
 
@@ -505,6 +534,10 @@ class Evaluation:
             detection_lag_frames: {left, right} or null   per hand: int or null (no grasp / never detected)
             contact_frames: {left, right}             frames with contact probability > 0.5
             flagged_frames                            frames with a nonzero /human/status
+            lost_frames, recovered_frames             frames flagged lost / recovered (human.recovery)
+            judged_lost_frames                        frames of stored confidence 0, or null
+            lost_by_truth_frames                      frames of mean joint error > 150 mm, or null
+            confidence: {mean, min} or null           the loss detector's stored confidence
         """
         frames = self.frames
         obj = None
@@ -705,6 +738,7 @@ def evaluate_results(
             contact_accuracy=accuracy,
             detection_lag=lag,
             sight_error=sight,
+            confidence=np.asarray(run.confidence),
         )
     centre = axis = None
     if rows is not None and results.object_matrix is not None and truth.object_matrix is not None:
@@ -1012,6 +1046,11 @@ TABLE_ROWS = (
     ("detection lag frames, left", ("detection_lag_frames", "left"), False, "d"),
     ("detection lag frames, right", ("detection_lag_frames", "right"), False, "d"),
     ("flagged frames", ("flagged_frames",), False, "d"),
+    ("frames lost (joint error > 150 mm)", ("lost_by_truth_frames",), False, "d"),
+    ("frames judged lost (confidence 0)", ("judged_lost_frames",), False, "d"),
+    ("frames flagged lost (human.recovery)", ("lost_frames",), False, "d"),
+    ("  of which recovered", ("recovered_frames",), False, "d"),
+    ("confidence, mean", ("confidence", "mean"), False, ".3f"),
     ("stick centre error mm, median", ("object", "centre_error_mm", "median"), False, ".1f"),
     ("stick centre error mm, mean", ("object", "centre_error_mm", "mean"), False, ".1f"),
     ("stick axis error deg, median", ("object", "axis_error_deg", "median"), False, ".2f"),

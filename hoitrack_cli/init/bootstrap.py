@@ -194,6 +194,57 @@ class BootstrapReport:
     settings: dict = field(default_factory=dict)
 
 
+def anneal_stages(model: KinematicModel, error_fn, particles: np.ndarray, weights: np.ndarray | None,
+                  stages: Sequence[tuple[Sequence[str] | None, float]], layers: int, rng: np.random.Generator,
+                  std_factor: float = 1.0):
+    """Anneal a weighted set through ``stages`` (groups searched, factor on :data:`SEARCH_STD`).
+
+    Parameters
+    ----------
+    model : KinematicModel
+    error_fn : callable
+        Poses (P, D) -> errors (P,).
+    particles : ndarray of shape (P, D)
+    weights : ndarray of shape (P,), or None (unweighted)
+    stages : sequence of (groups or None, factor)
+    layers : int
+        Annealing layers of every stage.
+    rng : numpy.random.Generator
+    std_factor : float
+        A further factor on every stage's std (1: the bootstrap's; the local re-initialisation
+        of :mod:`hoitrack_cli.init.recovery` searches nearer its start).
+
+    Returns
+    -------
+    result : AnnealResult
+        The last stage's (its ``particles``, ``weights``, ``estimate``, ``errors``).
+    evaluations : int
+        Error-function evaluations over all stages.
+    """
+    evaluations = 0
+    result = None
+    for groups, factor in stages:
+        result = anneal(particles, search_std(model, groups) * factor * std_factor, error_fn,
+                        AnnealingSchedule(layers=layers), rng, weights=weights, limits=model.limits)
+        evaluations += result.n_evaluations
+        particles, weights = result.particles, result.weights
+    if result is None:
+        raise ValueError("stages: needs at least one stage")
+    return result, evaluations
+
+
+def best_of_set(result, error_fn, limits: np.ndarray) -> tuple[np.ndarray, float]:
+    """The weighted mean of an annealed set (clipped to the limits (D, 2)), or its best particle
+    when that is better: the mean of a multi-modal set can be worse than its best member.
+    Returns the pose (D,) and its error."""
+    pose = np.clip(result.estimate, limits[:, 0], limits[:, 1])
+    best = result.particles[np.argmin(result.errors)]
+    pose_error, best_error = error_fn(np.stack([pose, best]))
+    if best_error < pose_error:
+        return best, float(best_error)
+    return pose, float(pose_error)
+
+
 def bootstrap_pose(
     model: KinematicModel,
     cameras: Sequence[Camera],
@@ -312,17 +363,11 @@ def bootstrap_pose(
 
     candidates = []
     for heading, start_pose in starts:
-        set_, weights = np.repeat(start_pose[None], particles, axis=0), None
-        for groups, factor in stages:
-            result = run(set_, weights, search_std(model, groups) * factor, layers)
-            set_, weights = result.particles, result.weights
-        pose = np.clip(result.estimate, limits[:, 0], limits[:, 1])
-        best = result.particles[np.argmin(result.errors)]
-        # The weighted mean of a multi-modal set can be worse than its best particle.
-        pose_error, best_error = error_fn(np.stack([pose, best]))
-        if best_error < pose_error:
-            pose, pose_error = best, best_error
-        candidates.append((float(pose_error), heading, pose))
+        result, n = anneal_stages(model, error_fn, np.repeat(start_pose[None], particles, axis=0), None, stages,
+                                  layers, rng)
+        evaluations += n
+        pose, pose_error = best_of_set(result, error_fn, limits)
+        candidates.append((pose_error, heading, pose))
     error, heading, pose = min(candidates, key=lambda c: c[0])
     yaw = model.root_rotation[0]
     pose = pose.copy()
@@ -344,4 +389,4 @@ def bootstrap_pose(
     return pose, report
 
 
-__all__ = ["BootstrapReport", "SEARCH_STD", "bootstrap_pose", "search_std", "shoulder_axis_heading"]
+__all__ = ["BootstrapReport", "SEARCH_STD", "anneal_stages", "best_of_set", "bootstrap_pose", "search_std", "shoulder_axis_heading"]

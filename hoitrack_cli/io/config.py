@@ -76,6 +76,7 @@ __all__ = [
     "FramesConfig",
     "ObjectConfig",
     "HumanConfig",
+    "RecoveryConfig",
     "ContactConfig",
     "BootstrapConfig",
     "InitConfig",
@@ -215,6 +216,87 @@ class PartitionsConfig:
 
 
 @dataclass(frozen=True)
+class RecoveryConfig:
+    """Loss detection and local re-initialisation of the body (``human.recovery``; issue 16).
+
+    Every frame's estimate gets a confidence (:mod:`hoitrack_cli.tracking.confidence`: its fit on
+    the tracking views, the spread of that fit between them, the ESS fraction and the largest
+    joint speed, each against the threshold below), stored in ``/human/confidence`` whether or
+    not this is enabled. Enabled, a frame judged lost is searched again from the current
+    silhouettes of the tracking views (:mod:`hoitrack_cli.init.recovery`: the bootstrap's staged
+    search from the last good pose, the lost estimate and the hull centre, at ``std_factor`` of
+    the bootstrap's std), the better of the two poses is the frame's estimate, and the particle
+    set is re-seeded at it; the frame is flagged ``lost`` (and ``recovered`` when the new pose
+    passes the fit tests) in ``/human/status``. Disabled (the default), the run is the one
+    without this section, bit for bit.
+
+    Attributes
+    ----------
+    enabled : bool
+    fit_max : float
+        Largest mean ``1 - IoU`` on the tracking views of a body still tracked.
+    fit_ratio : float
+        Largest fit as a multiple of the median fit of the last ``window`` good frames.
+    spread_max : float
+        Largest difference of ``1 - IoU`` between two tracking views.
+    ess_min : float
+        Smallest ESS / particles, in [0, 1) (the survival-rate schedule holds it near 0.5).
+    speed_max_mm_s : float
+        Largest joint speed between two frames, mm/s.
+    window : int
+        Good frames the reference fit is the median of.
+    particles, layers : int
+        Of each stage of the re-initialisation.
+    std_factor : float
+        The re-initialisation's std as a fraction of the bootstrap's (> 0).
+    retry_after : int
+        Frames after a failed re-initialisation before the next one is tried (>= 1): a body out
+        of sight must not cost a search every frame.
+    """
+
+    enabled: bool = False
+    fit_max: float = 0.6
+    fit_ratio: float = 1.8
+    spread_max: float = 0.4
+    ess_min: float = 0.05
+    speed_max_mm_s: float = 15000.0
+    window: int = 10
+    particles: int = 200
+    layers: int = 4
+    std_factor: float = 0.5
+    retry_after: int = 5
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "window", "particles", "layers", "retry_after")
+        for name in ("fit_max", "fit_ratio", "spread_max", "speed_max_mm_s", "std_factor"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.ess_min < 1:
+            raise ValueError(f"ess_min: must be in [0, 1), got {self.ess_min}")
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Local refinement of the annealed human estimate (:mod:`hoitrack_cli.tracking.refine`).
+
+    Attributes
+    ----------
+    steps : int
+        Levenberg-Marquardt steps (Jacobians) on the silhouette-boundary chamfer residuals of the
+        tracking views after each frame's annealing, every body DOF free within its limits; 0
+        (default): none. A refined pose is kept only when it does not raise the filter's error
+        and keeps a held hand at the stick; it then replaces the estimate and moves every
+        particle by the same offset (the next frame predicts from it).
+    """
+
+    steps: int = 0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.steps, bool) or self.steps < 0:
+            raise ValueError(f"steps: must be an integer >= 0, got {self.steps!r}")
+
+
+@dataclass(frozen=True)
 class HumanConfig:
     """Annealed particle filter of the human (the paper: 100 particles on one view).
 
@@ -236,6 +318,21 @@ class HumanConfig:
         unused; :mod:`hoitrack_cli.tracking.partition`).
     partitions : PartitionsConfig
         Particles and layers of each partition (``search: partitioned`` only).
+    recovery : RecoveryConfig
+        Loss detection and local re-initialisation (off by default).
+    chamfer_weight : float
+        >= 0, dimensionless. The error of every particle becomes ``(1 - IoU) + chamfer_weight x``
+        the silhouette-boundary chamfer term per tracking view, averaged over the views
+        (:mod:`hoitrack_cli.tracking.chamfer`): the mean distance (px) of the rendered parts'
+        outlines to the observed silhouette plus that of the observed edge to the rendered parts
+        (cut off at 3 px against shadows and noise), divided by ``sqrt(|D|)`` (px, ``|D|`` the
+        observed area), so the weight does not depend on the resolution. At weight 1 an outline
+        ``d`` px off costs about ``d / sqrt(|D|)``: 0.018 a pixel for walk_stick's ~3000 px
+        silhouettes, a slope that goes on where ``1 - IoU`` has gone flat (a limb off its
+        silhouette). 0 (default): Eq. 3 alone, bit for bit. See the README ("Chamfer term and
+        refinement") for its measured effect.
+    refine : RefineConfig
+        Local refinement after the annealing (off by default).
     """
 
     particles: int = 100
@@ -245,9 +342,14 @@ class HumanConfig:
     motion_model: Path | None = None
     search: Literal["paper", "partitioned"] = "paper"
     partitions: PartitionsConfig = field(default_factory=PartitionsConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
+    chamfer_weight: float = 0.0
+    refine: RefineConfig = field(default_factory=RefineConfig)
 
     def __post_init__(self) -> None:
         _check_positive(self, "particles", "layers")
+        if not 0.0 <= self.chamfer_weight < float("inf"):
+            raise ValueError(f"chamfer_weight: must be finite and >= 0, got {self.chamfer_weight!r}")
 
 
 @dataclass(frozen=True)

@@ -65,6 +65,7 @@ from ..models.hand import (
 from ..models.kinematic import KinematicModel, clamp_to_limits, forward_kinematics
 from ..render.spans import render_masks
 from .apf import AnnealingSchedule, anneal, diffuse, particle_set_state, restore_particle_set
+from .chamfer import bilinear_sample
 from .likelihood import (
     chamfer_distance_map,
     edge_distance_map,
@@ -431,16 +432,6 @@ def _axis_points(model: KinematicModel, poses: np.ndarray) -> tuple[np.ndarray, 
     return points, np.array(radii)
 
 
-def _bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    h, w = image.shape
-    u = np.clip(uv[..., 0], 0, w - 1.001)
-    v = np.clip(uv[..., 1], 0, h - 1.001)
-    u0, v0 = np.floor(u).astype(int), np.floor(v).astype(int)
-    fu, fv = u - u0, v - v0
-    return ((1 - fu) * (1 - fv) * image[v0, u0] + fu * (1 - fv) * image[v0, u0 + 1]
-            + (1 - fu) * fv * image[v0 + 1, u0] + fu * fv * image[v0 + 1, u0 + 1])
-
-
 def refine_along_distance_map(model: KinematicModel, camera: Camera, mask: np.ndarray, pose: np.ndarray,
                               iterations: int = 15) -> np.ndarray:
     """Move the finger links onto the silhouette's medial axes (see the module docstring).
@@ -471,7 +462,7 @@ def refine_along_distance_map(model: KinematicModel, camera: Camera, mask: np.nd
         points, radii = _axis_points(model, pose_of(x)[None])
         uv, _ = camera.project(points[0])
         depth = camera.world_to_camera(points[0])[:, 2]
-        return _bilinear(signed, uv) - camera.K[0, 0] * radii / depth
+        return bilinear_sample(signed, uv) - camera.K[0, 0] * radii / depth
 
     x = np.zeros(3 + abd.size)
     steps = np.array([0.5, 0.5] + [1e-3] * (1 + abd.size))

@@ -1,7 +1,8 @@
 """Bounded damped least squares (Levenberg-Marquardt) over a subset of a parameter vector.
 
-Shared by the inverse kinematics of :mod:`hoitrack_cli.synth.scenarios` (a hand reaching the stick) and the
-pose fit of :mod:`hoitrack_cli.init.poses` (a body fitted to 3D joints). Pure numpy.
+Shared by the inverse kinematics of :mod:`hoitrack_cli.synth.scenarios` (a hand reaching the stick), the
+pose fit of :mod:`hoitrack_cli.init.poses` (a body fitted to 3D joints) and the silhouette refinement of
+:mod:`hoitrack_cli.tracking.refine` (the annealed body estimate on the chamfer term). Pure numpy.
 
 The residual function is *batched*: it maps parameter vectors of shape (P, D) to residual vectors
 of shape (P, R), so the forward-difference Jacobian costs one call on ``N + 1`` vectors (N free
@@ -49,6 +50,7 @@ def levenberg_marquardt(
     iterations: int,
     ftol: float = 0.0,
     active_set: bool = True,
+    step: float | np.ndarray = JACOBIAN_STEP,
 ) -> LMResult:
     """Minimise ``sum(residuals(x)**2)`` over ``x[free]`` with ``lower <= x <= upper``.
 
@@ -76,12 +78,17 @@ def levenberg_marquardt(
         Leave out of each step the parameters that sit on a bound the gradient pushes them
         against. Without this (the plain clipped step) a parameter held on its limit keeps
         spoiling the step of the others, and the search crawls along the bound.
+    step : float or ndarray of shape (D,)
+        The forward-difference step of each parameter, in its own units (default
+        :data:`JACOBIAN_STEP`). Residuals read from a pixel grid (a distance map) want a step of
+        a fraction of a pixel's worth, not round-off's.
 
     Returns
     -------
     LMResult
     """
-    damping, eps = 1e-2, JACOBIAN_STEP
+    damping = 1e-2
+    eps = step if np.ndim(step) == 0 else np.asarray(step, dtype=np.float64)[free]
     x = x0
     current = residuals(x[None])[0]
     done = 0

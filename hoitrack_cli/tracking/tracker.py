@@ -19,6 +19,7 @@ progress goes out through a callback; the CLI and the results writer do the file
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
@@ -29,16 +30,19 @@ from ..models.kinematic import forward_kinematics
 from ..models.stick import STICK_ROLL_INDEX, stick_model, stick_pose_to_matrix
 from ..render.spans import DEFAULT_RING_POINTS, ObservedMask
 from .apf import AnnealingSchedule, anneal, particle_set_state, restore_particle_set
+from .chamfer import chamfer_terms, chamfer_views
 from .contact import (
     DEFAULT_MAX_TRIES,
     FLIP_PROBABILITY,
     FLIP_WITHIN_MM,
     PENETRATION_TOLERANCE_MM,
     constrained_proposal,
+    contact_errors,
     contact_probability,
 )
 from .likelihood import silhouette_errors
 from .partition import anneal_partitioned, body_partitions, evaluations_per_frame
+from .refine import refine_body_pose
 
 # Per-frame motion std of the stick at 30 fps (Eq. 2 with a diagonal C): centre 25 mm, azimuth
 # and tilt 0.08 rad; roll, unobservable in a silhouette, gets none. Chosen to cover a stick
@@ -209,6 +213,13 @@ class HumanSettings:
     ``"partitioned"`` is :mod:`hoitrack_cli.tracking.partition`'s search: one whole-body temporal
     layer of ``particles`` (``layers`` unused), then each partition of ``partitions``
     (``(name, particles, layers)`` for trunk, l_arm, r_arm, l_leg, r_leg, in search order).
+
+    ``chamfer_weight`` (>= 0, dimensionless): the error is ``(1 - IoU) + chamfer_weight x`` the
+    silhouette-boundary chamfer term (:mod:`hoitrack_cli.tracking.chamfer`: pixels over
+    ``sqrt(|D|)``), averaged over the views; 0 is Eq. 3 alone, bit for bit. ``refine_steps``
+    (>= 0): Levenberg-Marquardt steps on the chamfer residuals after the annealing
+    (:mod:`hoitrack_cli.tracking.refine`); an accepted refinement replaces the estimate and
+    moves every particle by the same offset (:meth:`HumanFilter.step`); 0: none.
     """
 
     particles: int = 100
@@ -226,10 +237,16 @@ class HumanSettings:
     ring_points: int = DEFAULT_RING_POINTS
     search: str = "paper"
     partitions: tuple[tuple[str, int, int], ...] = DEFAULT_PARTITIONS
+    chamfer_weight: float = 0.0
+    refine_steps: int = 0
 
     def __post_init__(self) -> None:
         if self.search not in HUMAN_SEARCHES:
             raise ValueError(f"search: expected one of {list(HUMAN_SEARCHES)}, got {self.search!r}")
+        if not (np.isfinite(self.chamfer_weight) and self.chamfer_weight >= 0):
+            raise ValueError(f"chamfer_weight: must be finite and >= 0, got {self.chamfer_weight!r}")
+        if isinstance(self.refine_steps, bool) or int(self.refine_steps) != self.refine_steps or self.refine_steps < 0:
+            raise ValueError(f"refine_steps: must be an integer >= 0, got {self.refine_steps!r}")
 
 
 @dataclass(frozen=True)
@@ -273,7 +290,8 @@ class HumanFrame:
 
 def human_error_function(model, camera: Camera | Sequence[Camera], observed: ObservedMask | Sequence[ObservedMask],
                          ring_points: int = DEFAULT_RING_POINTS,
-                         stick: tuple[np.ndarray, np.ndarray] | None = None) -> Callable[[np.ndarray], np.ndarray]:
+                         stick: tuple[np.ndarray, np.ndarray] | None = None,
+                         chamfer_weight: float = 0.0) -> Callable[[np.ndarray], np.ndarray]:
     """Eq. 3's ``1 - IoU`` of the body silhouette in the tracking view, for particles (P, D + 2) -> (P,).
 
     Parameters
@@ -283,6 +301,9 @@ def human_error_function(model, camera: Camera | Sequence[Camera], observed: Obs
     stick : (matrix (4, 4), cones (1, 4)), optional
         The tracked stick, rendered with every particle's body (joint rendering, Section 4.1).
         None: the body alone.
+    chamfer_weight : float
+        > 0 adds ``chamfer_weight x`` the chamfer term of each view
+        (:func:`hoitrack_cli.tracking.chamfer.chamfer_terms`) to its ``1 - IoU`` before the mean.
     """
     cameras = [camera] if isinstance(camera, Camera) else list(camera)
     masks = [observed] if isinstance(observed, ObservedMask) else list(observed)
@@ -297,8 +318,12 @@ def human_error_function(model, camera: Camera | Sequence[Camera], observed: Obs
             stick_part = np.broadcast_to(stick[0], (transforms.shape[0], 1, 4, 4))
             transforms = np.concatenate([transforms, stick_part], axis=1)
         transforms = np.ascontiguousarray(transforms)
-        return silhouette_errors(cameras, masks, transforms, cones, ring_points).mean(axis=1)
+        per_view = silhouette_errors(cameras, masks, transforms, cones, ring_points)
+        if chamfer_weight > 0:
+            per_view = per_view + chamfer_weight * chamfer_terms(cameras, views, transforms, cones)
+        return per_view.mean(axis=1)
 
+    views = chamfer_views(masks) if chamfer_weight > 0 else None
     return errors
 
 
@@ -349,6 +374,7 @@ class HumanFilter:
         self.weights: np.ndarray | None = None
         self.schedule = AnnealingSchedule(layers=settings.layers)
         self.proposal = None
+        self.refined_frames = 0
 
     @property
     def evaluations_per_frame(self) -> int:
@@ -367,15 +393,71 @@ class HumanFilter:
             self.proposal = _human_proposal(self.model, stick, self.stick_length, self.stick_radius, settings,
                                             _first_camera(self.camera).center)
         self.proposal.start_frame(stick)
-        rendered_stick = None
-        if stick is not None and settings.render_object:
-            rendered_stick = (np.asarray(stick, dtype=np.float64), stick_model(self.stick_length, self.stick_radius).cones)
-        error_fn = human_error_function(self.model, self.camera, observed, settings.ring_points, rendered_stick)
+        error_fn = self.error_function(observed, stick_matrix)
         result = self._anneal(error_fn, rng)
         self.particles, self.weights = result.particles, result.weights
         masks = [observed] if isinstance(observed, ObservedMask) else list(observed)
-        return _human_estimate(self.particles, self.weights, self.dim, result, self.proposal, error_fn,
-                               empty=all(m.area == 0 for m in masks))
+        frame = _human_estimate(self.particles, self.weights, self.dim, result, self.proposal, error_fn,
+                                empty=all(m.area == 0 for m in masks))
+        if settings.refine_steps > 0 and not frame.empty:
+            frame = self._refine(frame, masks, stick, error_fn)
+        return frame
+
+    def _refine(self, frame: HumanFrame, masks: Sequence[ObservedMask], stick: np.ndarray | None,
+                error_fn) -> HumanFrame:
+        """``settings.refine_steps`` Levenberg-Marquardt steps on the chamfer from the annealed
+        estimate (:mod:`hoitrack_cli.tracking.refine`). Kept only when it does not raise this filter's
+        own error and every held hand still meets Eq. 6 (E < T_E); then every particle moves by the
+        same offset (clipped into the limits), so the set's mean follows and the next frame predicts
+        from the refined pose instead of redoing the same correction. ``refined_frames`` counts them."""
+        settings = self.settings
+        cameras = [self.camera] if isinstance(self.camera, Camera) else list(self.camera)
+        rendered_stick = None
+        if stick is not None and settings.render_object:
+            rendered_stick = (np.asarray(stick, dtype=np.float64), stick_model(self.stick_length, self.stick_radius).cones)
+        refined = refine_body_pose(self.model, cameras, chamfer_views(masks), frame.pose, settings.refine_steps,
+                                   rendered_stick).x
+        error = float(error_fn(np.concatenate([refined, frame.contact])[None])[0])
+        held = np.isfinite(frame.contact)
+        if held.any():
+            e = contact_errors(self.model, refined[None], frame.contact[None], stick, self.stick_radius)[0]
+            if not (e[held] < settings.threshold_mm).all():
+                return frame
+        if not error <= frame.error:
+            return frame
+        limits = self.limits[: self.dim]
+        self.particles[:, : self.dim] = np.clip(self.particles[:, : self.dim] + (refined - frame.pose),
+                                                limits[:, 0], limits[:, 1])
+        self.refined_frames += 1
+        return dataclasses.replace(frame, pose=refined, error=error)
+
+    def error_function(self, observed: ObservedMask | Sequence[ObservedMask],
+                       stick_matrix: np.ndarray | None) -> Callable[[np.ndarray], np.ndarray]:
+        """The error this filter weights by on a frame's tracking-view silhouettes, with the stick
+        (4, 4) rendered with the body when it does so: particles (P, D [+ 2]) -> (P,)."""
+        settings = self.settings
+        stick = stick_matrix if settings.object_context else None
+        rendered_stick = None
+        if stick is not None and settings.render_object:
+            rendered_stick = (np.asarray(stick, dtype=np.float64), stick_model(self.stick_length, self.stick_radius).cones)
+        return human_error_function(self.model, self.camera, observed, settings.ring_points, rendered_stick,
+                                    chamfer_weight=settings.chamfer_weight)
+
+    def reseed(self, pose: np.ndarray, contact: np.ndarray) -> None:
+        """Replace the particle set by ``pose`` (D,) and ``contact`` (2,; NaN = none) in every
+        particle, with uniform weights (not None: a run resumed from the saved set must resample
+        it as the uninterrupted run does); the next frame's diffusion spreads it (a lost body
+        re-initialised, :mod:`hoitrack_cli.init.recovery`)."""
+        pose = np.asarray(pose, dtype=np.float64)
+        if pose.shape != (self.dim,) or not np.isfinite(pose).all():
+            raise ValueError(f"pose must be {self.dim} finite values, got shape {pose.shape}")
+        contact = np.asarray(contact, dtype=np.float64) if self.settings.object_context else np.full(2, np.nan)
+        if contact.shape != (2,):
+            raise ValueError(f"contact must be 2 values (lambda, rho), got shape {contact.shape}")
+        state = np.concatenate([pose, contact])
+        count = self.particles.shape[0]
+        self.particles = np.repeat(state[None], count, axis=0)
+        self.weights = np.full(count, 1.0 / count)
 
     def _anneal(self, error_fn, rng: np.random.Generator):
         """One frame of the configured search (``settings.search``)."""

@@ -17,6 +17,10 @@ The dataset names below are the contract that scripts and other tools rely on (D
                                         flag_meanings (CF style)                     (results)
     /human/ess              (F,)        human filter's effective sample size         (results)
     /human/rejections       (F,)        int64; samples rejected by Eq. 5-6 / interpenetration
+    /human/confidence       (F,)        the loss detector's confidence in [0, 1], 0 = judged lost
+                                        (hoitrack_cli.tracking.confidence)            (results)
+    /human/confidence_terms (F, 4)      its indicators: fit (mean 1 - IoU on the tracking views),
+                                        view_spread, ess_fraction, joint_speed_mm_s; attrs: names
     /eval/error             (F,)        Eq. 7: mean 1 - IoU over the held-out views; attrs: views
     /eval/error_per_view    (F, V)      1 - IoU per view, all V views; attrs: views
     /baseline/human/..., /baseline/eval/...   the same, for the run without object context
@@ -68,6 +72,9 @@ from .groundtruth import (
     write_groundtruth,
 )
 from .runs import (
+    CONFIDENCE_TERM_NAMES,
+    HUMAN_CONFIDENCE,
+    HUMAN_CONFIDENCE_TERMS,
     HUMAN_ESS,
     HUMAN_REJECTIONS,
     OBJECT_ERROR,
@@ -130,6 +137,9 @@ __all__ = [
     "read_groundtruth",
     "RESULTS_LIBVER",
     "HUMAN_ESS",
+    "HUMAN_CONFIDENCE",
+    "HUMAN_CONFIDENCE_TERMS",
+    "CONFIDENCE_TERM_NAMES",
     "HUMAN_REJECTIONS",
     "OBJECT_ESS",
     "OBJECT_ERROR",

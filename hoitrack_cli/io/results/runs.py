@@ -67,6 +67,10 @@ refuses the file until ``h5clear`` is run on it. Results must stay readable afte
 
 HUMAN_ESS = "human/ess"
 HUMAN_REJECTIONS = "human/rejections"
+HUMAN_CONFIDENCE = "human/confidence"
+HUMAN_CONFIDENCE_TERMS = "human/confidence_terms"
+CONFIDENCE_TERM_NAMES = ("fit", "view_spread", "ess_fraction", "joint_speed_mm_s")
+"""The columns of ``/human/confidence_terms`` (:mod:`hoitrack_cli.tracking.confidence`)."""
 OBJECT_ESS = "object/ess"
 OBJECT_ERROR = "object/error"
 
@@ -135,6 +139,12 @@ class Status(enum.IntFlag):
     DEGENERATE_WEIGHTS = 4
     """In some annealing layer every particle weight was zero or not finite: the weights were
     reset to uniform (the frame's estimate is unreliable)."""
+    LOST = 8
+    """The loss detector judged the tracked body lost (``human.recovery``; the tests that failed
+    are in ``/human/confidence_terms``): the frame was searched again from its silhouettes."""
+    RECOVERED = 16
+    """The re-initialisation of a lost frame found a pose that passes the fit tests: it is the
+    frame's estimate and the particle set was re-seeded at it (always with :attr:`LOST`)."""
 
 
 _STATUS_FLAGS = tuple(s for s in Status if s.value)
@@ -144,6 +154,10 @@ _STATUS_ATTRS = {
     "flag_meanings": " ".join(s.name.lower() for s in _STATUS_FLAGS),
     "description": "0 = ok; otherwise a bitwise OR of flag_masks (see hoitrack_cli.io.results.Status)",
 }
+
+
+CONFIDENCE_DESCRIPTION = ("1 - the largest ratio of a loss indicator to its threshold, clipped to [0, 1]; "
+                          "0 = judged lost (hoitrack_cli.tracking.confidence)")
 
 
 def _run_path(run: str, name: str) -> str:
@@ -205,6 +219,12 @@ class RunRecord:
     error_per_view : array_like, shape (V,), optional
         1 - IoU per view, in the order of the writer's ``views`` (all views, not only the
         held-out ones). Omitted: NaN.
+    confidence : float
+        In [0, 1]: the margin of the frame's estimate to the loss detector's nearest threshold
+        (0 = judged lost; NaN: not assessed). Ignored by a file without ``/human/confidence``
+        (one written before it, resumed).
+    confidence_terms : array_like, shape (4,), optional
+        The detector's indicators, :data:`CONFIDENCE_TERM_NAMES`. Omitted: NaN.
     """
 
     pose: Any
@@ -216,6 +236,8 @@ class RunRecord:
     rejections: int = 0
     error: float = math.nan
     error_per_view: Any = None
+    confidence: float = math.nan
+    confidence_terms: Any = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -268,6 +290,9 @@ class _Layout:
     run_labels: tuple[str, ...] = ()
     """Parallel to ``runs``: what each run is (``object_context``, ``human``, ``hand``,
     ``baseline``); () = a file from before the attribute (:data:`LEGACY_RUN_LABELS`)."""
+    confidence: bool = True
+    """The runs have ``human/confidence`` and ``human/confidence_terms`` (false: a file written
+    before them)."""
 
     def datasets(self) -> dict[str, tuple[np.dtype, tuple[int, ...], dict[str, Any]]]:
         """Every frame-major dataset: path -> (dtype, per-frame shape, attributes), in the
@@ -293,6 +318,10 @@ class _Layout:
                 EVAL_ERROR: (f64, (), {ATTR_VIEWS: list(self.heldout_views)} if self.heldout_views else {}),
                 EVAL_ERROR_PER_VIEW: (f64, (len(self.views),), {ATTR_VIEWS: list(self.views)}),
             }
+            if self.confidence:
+                rows[HUMAN_CONFIDENCE] = (f64, (), {"description": CONFIDENCE_DESCRIPTION})
+                rows[HUMAN_CONFIDENCE_TERMS] = (f64, (len(CONFIDENCE_TERM_NAMES),),
+                                                {ATTR_NAMES: list(CONFIDENCE_TERM_NAMES)})
             table.update({_run_path(run, name): spec for name, spec in rows.items()})
         return table
 
@@ -909,6 +938,10 @@ class ResultsWriter:
                 EVAL_ERROR: _as_scalar(f"{where}.error", rec.error),
                 EVAL_ERROR_PER_VIEW: _as_vector(f"{where}.error_per_view", rec.error_per_view, (len(layout.views),)),
             }
+            if layout.confidence:
+                values[HUMAN_CONFIDENCE] = _as_scalar(f"{where}.confidence", rec.confidence)
+                values[HUMAN_CONFIDENCE_TERMS] = _as_vector(f"{where}.confidence_terms", rec.confidence_terms,
+                                                            (len(CONFIDENCE_TERM_NAMES),))
             rows.update({_run_path(run, name): value for name, value in values.items()})
         return rows
 
@@ -969,6 +1002,10 @@ class RunResults:
         Eq. 7 over the held-out views.
     error_per_view : ndarray of float64, shape (F, V)
         Columns: :attr:`Results.views`.
+    confidence : ndarray of float64, shape (F,)
+        The loss detector's confidence (0 = judged lost); all NaN for a file written before it.
+    confidence_terms : ndarray of float64, shape (F, 4)
+        Its indicators, columns :data:`CONFIDENCE_TERM_NAMES`; NaN likewise.
     """
 
     name: str
@@ -981,6 +1018,15 @@ class RunResults:
     rejections: np.ndarray
     error: np.ndarray
     error_per_view: np.ndarray
+    confidence: np.ndarray = None
+    confidence_terms: np.ndarray = None
+
+    def __post_init__(self) -> None:
+        frames = np.asarray(self.error).shape[0]
+        if self.confidence is None:
+            object.__setattr__(self, "confidence", np.full(frames, np.nan))
+        if self.confidence_terms is None:
+            object.__setattr__(self, "confidence_terms", np.full((frames, len(CONFIDENCE_TERM_NAMES)), np.nan))
 
 
 @dataclass(frozen=True, eq=False)
@@ -1157,6 +1203,7 @@ def _check_file(f: h5py.File, path: Path) -> tuple[_Layout, int]:
         views=_read_root_names(f, path, ROOT_VIEWS),
         heldout_views=_read_root_names(f, path, ROOT_HELDOUT_VIEWS, allow_empty=True),
         runs=_read_root_names(f, path, ROOT_RUNS),
+        confidence=HUMAN_CONFIDENCE in f,
     )
     labels = _read_root_names(f, path, ROOT_RUN_LABELS) if ROOT_RUN_LABELS in f.attrs else None
     try:
@@ -1240,6 +1287,8 @@ def read_results(path: str | Path, *, allow_incomplete: bool = False) -> Results
             rejections=data[_run_path(run, HUMAN_REJECTIONS)],
             error=data[_run_path(run, EVAL_ERROR)],
             error_per_view=data[_run_path(run, EVAL_ERROR_PER_VIEW)],
+            confidence=data.get(_run_path(run, HUMAN_CONFIDENCE)),
+            confidence_terms=data.get(_run_path(run, HUMAN_CONFIDENCE_TERMS)),
         )
         for run in layout.runs
     }
