@@ -541,3 +541,157 @@ def test_make_sequence_rejects_bad_input(scenario: str, kwargs: dict, match: str
 def test_make_sequence_missing_mocap(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="--mocap"):
         make_sequence("walk_stick", frames=3, mocap=tmp_path / "nope.txt")
+
+
+# --------------------------------------------------------------------------------------------
+# motion (any clip) and pick_up (hoitrack_cli.synth.motion)
+
+KICK_CLIP = SHARED / "mocap" / "deepmimic" / "humanoid3d_kick.txt"
+
+
+@pytest.fixture(scope="module")
+def kick_clip() -> Path:
+    if not KICK_CLIP.is_file():
+        pytest.skip(f"mocap clip not found at {KICK_CLIP}")
+    return KICK_CLIP
+
+
+def test_synth_motion_writes_a_capture_whose_truth_is_the_retargeted_clip(kick_clip: Path, tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from hoitrack_cli.cli.app import app
+    from hoitrack_cli.io.capture import Capture
+    from hoitrack_cli.io.results import read_groundtruth
+
+    out = tmp_path / "kick"
+    result = CliRunner().invoke(app, ["synth", "motion", "--mocap", str(kick_clip), "--stick", "none", "--frames", "6",
+                                      "--seed", "3", "-o", str(out), "--quiet"])
+    assert result.exit_code == 0, result.output
+    capture = Capture.open(out)  # reads back: views, frames, sizes, calibration
+    assert len(capture.views) == 8 and capture.frame_count == 6
+    assert capture.meta.object is None and not capture.has_object_masks  # no stick, no object masks
+    truth = read_groundtruth(capture.groundtruth)
+    assert truth.object_pose is None and np.all(np.isnan(truth.contact))
+    import yaml
+
+    model = body_model(yaml.safe_load(truth.attrs["subject"]))
+    clip_poses, _ = retarget_to_body40(read_deepmimic(kick_clip), model)
+    # The clip at 30.0 fps is not resampled: frame k is clip frame k; the joint angles and the
+    # root height are the retargeted clip's (round-off only), the root x, y one constant shift.
+    assert np.abs(truth.human_pose[:, 2:] - clip_poses[:6, 2:]).max() < 1e-9
+    shift = truth.human_pose[:, :2] - clip_poses[:6, :2]
+    assert np.abs(shift - shift[0]).max() < 1e-9
+    # ... that puts the middle of the root's path over the volume centre.
+    middle = (truth.human_pose[:, :2].min(axis=0) + truth.human_pose[:, :2].max(axis=0)) / 2.0
+    assert np.abs(middle - VOLUME_CENTRE[:2]).max() < 1e-9
+    # A frame of the masks covers the truth's joints (the capture shows the clip's pose).
+    model_points = truth.joints[3]
+    mask = capture.silhouette("cam0", 3)
+    pixels, _ = capture.camera("cam0").project(model_points[[model.point_index(n) for n in ("pelvis", "neck")]])
+    rows, cols = np.round(pixels[:, 1]).astype(int), np.round(pixels[:, 0]).astype(int)
+    assert mask[rows, cols].all()
+
+
+def test_motion_with_the_stick_in_the_right_hand_keeps_the_clip(walk_clip: Path) -> None:
+    truth = Truth(make_sequence("motion", mocap=walk_clip, stick="right", frames=12, seed=1))
+    clip_poses, _ = retarget_to_body40(read_deepmimic(walk_clip), truth.model)
+    assert np.abs(truth.seq.body_poses[:, 2:] - clip_poses[:12, 2:]).max() < 1e-9  # the arm is the clip's
+    assert np.all(np.isnan(truth.seq.contact[:, 0])) and np.all(np.isfinite(truth.seq.contact[:, 1]))
+    point_error, surface_error = contact_errors(truth, "r")
+    assert point_error.max() < 1e-6 and surface_error.max() < 1e-6  # rigid in the palm by construction
+
+
+def test_motion_needs_a_clip_and_a_known_stick_mode(walk_clip: Path) -> None:
+    with pytest.raises(InputError, match="--mocap"):
+        make_sequence("motion")
+    with pytest.raises(InputError, match="--stick"):
+        make_sequence("motion", mocap=walk_clip, stick="left", frames=4)
+
+
+@pytest.fixture(scope="module")
+def pick_up(walk_clip) -> Truth:
+    return Truth(make_sequence("pick_up", frames=40, seed=0, mocap=walk_clip))  # ~6 s: IK on 28 frames
+
+
+def test_pick_up_stick_on_the_floor_then_in_both_hands_then_on_the_floor(pick_up: Truth) -> None:
+    from hoitrack_cli.synth.motion import BOTH_HANDS_HALF_GRIP_MM, pick_up_phases
+
+    seq, m = pick_up.seq, pick_up.matrices
+    phases = pick_up_phases(seq.n_frames)
+    grasp, release = phases["hold"][0], phases["hold_down"][1] - 1
+    held = np.isfinite(seq.contact)
+    # Contact states: both hands free, then both holding from the grasp to the release, then free.
+    expected = np.zeros(seq.n_frames, dtype=bool)
+    expected[grasp:release + 1] = True
+    assert np.array_equal(held[:, 0], expected) and np.array_equal(held[:, 1], expected)
+    assert np.allclose(seq.contact[held[:, 0], 0], BOTH_HANDS_HALF_GRIP_MM)
+    assert np.allclose(seq.contact[held[:, 1], 1], -BOTH_HANDS_HALF_GRIP_MM)
+    # Before the lift and after the release the stick lies on the floor: horizontal, its lowest
+    # surface line at z = 0 (centre one radius up), and it does not move.
+    lying = np.r_[0:phases["lift"][0], release + 1:seq.n_frames]
+    assert np.abs(m[lying, 2, 2]).max() < 1e-9
+    assert np.abs(m[lying, 2, 3] - seq.stick_radius).max() < 1e-9
+    assert np.abs(m[1:grasp, :3, 3] - m[0, :3, 3]).max() < 1e-9
+    # Carried: lifted well off the floor (hands at about hip height).
+    carry = slice(*phases["carry"])
+    assert m[carry, 2, 3].min() > 700.0
+    # Held: every palm on the stick's surface at its contact point (recomputed independently).
+    for k, side in enumerate("lr"):
+        point_error, surface_error = contact_errors(pick_up, side)
+        assert point_error[held[:, k]].max() < CONTACT_TOL_MM and surface_error[held[:, k]].max() < CONTACT_TOL_MM
+        # Free hands are off it: the palm at least a few mm from the stick surface.
+        assert surface_error[~held[:, k]].min() > 3.0
+
+
+def test_pick_up_squats_to_the_floor_with_the_feet_on_it(pick_up: Truth) -> None:
+    from hoitrack_cli.io.mocap import lowest_points
+    from hoitrack_cli.synth.motion import pick_up_phases
+
+    phases = pick_up_phases(pick_up.seq.n_frames)
+    pelvis = pick_up.point("pelvis")[:, 2]
+    grasp = phases["hold"][0]
+    assert pelvis[grasp] < 0.6 * pelvis[0]  # squatting at the grasp (measured: 0.52)
+    assert pelvis[-1] > 0.9 * pelvis[0]  # standing at the end
+    model = pick_up.model
+    soles = []  # the lowest point of each foot cone, per frame (its end circles' lowest points)
+    for side in "lr":
+        j = model.segment_index(f"{side}_foot")
+        z0, z1, r0, r1 = model.cones[j]
+        t = pick_up.transforms[:, j]
+        across = np.sqrt(1.0 - t[:, 2, 2] ** 2)
+        soles.append(np.minimum(t[:, 2, 3] + z0 * t[:, 2, 2] - r0 * across, t[:, 2, 3] + z1 * t[:, 2, 2] - r1 * across))
+    soles = np.min(soles, axis=0)
+    assert np.abs(soles).max() < 1e-6  # a sole on the floor every frame, none below it
+    # Any other part: measured at seed 0, 40 frames, one frame (12) where a reaching hand's IK,
+    # short of its target, dips the fingers 36.5 mm below the floor; every other frame >= -1e-9.
+    lowest = lowest_points(model, pick_up.seq.body_poses)
+    assert lowest.min() > -40.0 and np.sum(lowest < -1e-6) <= 1
+    assert np.all(within_limits(pick_up.model, pick_up.seq.body_poses))
+    rendered = pick_up.model.rendered
+    clearance = stick_body_clearance(pick_up.transforms[:, rendered], pick_up.model.cones[rendered],
+                                     pick_up.matrices, pick_up.seq.stick_length, pick_up.seq.stick_radius)
+    hands = [list(rendered).index(pick_up.model.segment_index(f"{s}_hand")) for s in "lr"]
+    body = np.delete(clearance, hands, axis=1)
+    assert body.min() > 0.0  # the stick never cuts the body (the holding hands touch it by design)
+
+
+def test_pick_up_needs_enough_frames(walk_clip: Path) -> None:
+    with pytest.raises(InputError, match="at least 40"):
+        make_sequence("pick_up", frames=30, mocap=walk_clip)
+
+
+def test_motion_with_the_stick_in_both_hands_keeps_trunk_and_legs(walk_clip: Path) -> None:
+    truth = Truth(make_sequence("motion", mocap=walk_clip, stick="both", frames=6, seed=2))
+    clip_poses, _ = retarget_to_body40(read_deepmimic(walk_clip), truth.model)
+    arms = [truth.model.param_index(f"{s}_{n}") for s in "lr" for n in ARM_DOFS]
+    rest = np.setdiff1d(np.arange(3, truth.model.n_params), arms)
+    assert np.abs(truth.seq.body_poses[:, rest] - clip_poses[:6, rest]).max() < 1e-9  # only the arms are solved
+    assert np.all(np.isfinite(truth.seq.contact))
+    for side in "lr":
+        point_error, surface_error = contact_errors(truth, side)
+        assert point_error.max() < CONTACT_TOL_MM and surface_error.max() < CONTACT_TOL_MM
+    # In front of the body, not through it (the hands' midpoint of a walk is in the pelvis).
+    yaw = truth.param("root_yaw")
+    ahead = truth.matrices[:, :3, 3] - truth.seq.body_poses[:, :3]
+    forward = ahead[:, 0] * np.cos(yaw) + ahead[:, 1] * np.sin(yaw)  # along the heading, mm
+    assert np.all(forward >= 300.0 - 1e-9)

@@ -22,11 +22,14 @@ from .common import progress as _progress
 
 @_command
 def synth_command(
-    scenario: str = typer.Argument(..., help="walk_stick, grasp or stick_trick; or a monocular hand sequence "
-                                   "hand_bend, hand_spread or hand_rotate.", show_default=False),
+    scenario: str = typer.Argument(..., help="walk_stick, grasp or stick_trick (the paper's); motion (any mocap "
+                                   "clip, --mocap CLIP); pick_up (the stick lifted from the floor and carried); or "
+                                   "a monocular hand sequence hand_bend, hand_spread or hand_rotate.",
+                                   show_default=False),
     output: Path = typer.Option(..., "--output", "-o", help="The capture folder to write.", show_default=False),
     seed: int = typer.Option(0, "--seed", help="Seeds the subject, the motion's sway and the mask noise."),
-    frames: Optional[int] = typer.Option(None, "--frames", help="Frames (default: 60 walk_stick, 41 otherwise)."),
+    frames: Optional[int] = typer.Option(None, "--frames", help="Frames (default: 60 walk_stick, 120 pick_up, the "
+                                         "clip's length motion, 41 otherwise)."),
     cameras: int = typer.Option(8, "--cameras", help="Cameras on the ring."),
     resolution: Optional[str] = typer.Option(None, "--resolution", help="WIDTHxHEIGHT of the written images "
                                              "(default 406x306: the 1624x1224 sensors / 4, keep that aspect; "
@@ -35,8 +38,11 @@ def synth_command(
     noise: str = typer.Option("medium", "--noise", help="Segmentation noise: none, low, medium, high, or a factor "
                               "of medium."),
     layout_seed: Optional[int] = typer.Option(None, "--layout-seed", help="Seeds the camera layout (default: 0)."),
-    mocap: Optional[Path] = typer.Option(None, "--mocap", help="DeepMimic walk clip for walk_stick (default: "
+    mocap: Optional[Path] = typer.Option(None, "--mocap", help="motion: the clip to perform (DeepMimic .txt/.json "
+                                         "or BVH .bvh, required); walk_stick, pick_up: the DeepMimic walk (default: "
                                          "../shared/mocap/deepmimic/humanoid3d_walk.txt)."),
+    stick: str = typer.Option("right", "--stick", help="motion: the stick rigid in the right hand (right), held "
+                              "with both hands (both: the arms solved to hold it) or no object (none)."),
     subject: Optional[Path] = typer.Option(None, "--subject", help="YAML of the subject's dimensions {scale, "
                                            "lengths: {segment: mm}, radii: {segment: [r0, r1]}} (default: one "
                                            "drawn from the seed, differing from the tracker's defaults)."),
@@ -77,13 +83,18 @@ def synth_command(
             body_model(dimensions)  # validates the keys and values, naming the bad one
         except ModelSpecError as exc:
             raise ModelSpecError(f"--subject {subject}: {exc}") from None
-    sequence = make_sequence(scenario, frames=frames, fps=fps, seed=seed, mocap=mocap, subject=dimensions)
+    if stick != "right" and scenario != "motion":
+        raise InputError(f"--stick {stick}: only for the motion scenario")
+    sequence = make_sequence(scenario, frames=frames, fps=fps, seed=seed, mocap=mocap, subject=dimensions,
+                             stick=stick)
     checks = check_sequence(body_model(sequence.subject), sequence)
     command = ["hoitrack", "synth", scenario, "-o", output.name, "--seed", str(seed), "--cameras", str(cameras),
                "--resolution", f"{size[0]}x{size[1]}", "--fps", f"{fps:g}", "--noise", noise,
                "--frames", str(sequence.n_frames), "--layout-seed", str(0 if layout_seed is None else layout_seed)]
     if subject is not None:
         command += ["--subject", subject.name]
+    if scenario == "motion":
+        command += ["--mocap", mocap.name, "--stick", stick]
     attrs = {"scenario": scenario, "seed": seed, "noise": noise, "command": " ".join(command)}
     with _progress(sequence.n_frames, f"synth {scenario}", quiet or as_json) as bar:
         write_synthetic_capture(output, sequence, rig, noise_config, seed=seed, attrs=attrs, overwrite=overwrite,
@@ -92,6 +103,8 @@ def synth_command(
                "size": list(size), "seed": seed, "noise": noise, **checks}
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
+    elif not quiet and not sequence.has_stick:
+        typer.echo(f"wrote {output}: {sequence.n_frames} frames x {len(rig)} views at {size[0]}x{size[1]}; no object")
     elif not quiet:
         typer.echo(f"wrote {output}: {sequence.n_frames} frames x {len(rig)} views at {size[0]}x{size[1]}; "
                    f"contact within {max(checks['contact_surface_error_mm'].values()):.2f} mm of the stick surface, "
@@ -161,6 +174,9 @@ def learn_motion_command(
                                     "deepmimic), deepmimic or bvh."),
     bvh_units: str = typer.Option("cm", "--bvh-units", help="Length unit of BVH files: cm, mm, m or in."),
     fps: float = typer.Option(30.0, "--fps", help="Frame rate to learn at (the std is per frame of it)."),
+    max_step_deg: Optional[float] = typer.Option(None, "--max-step-deg", help="Leave out angle increments larger "
+                                                 "than this per frame: Euler-branch jumps of the retargeting, not "
+                                                 "motion (45 for acrobatic clips; default: keep all)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output file."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
 ) -> None:
@@ -177,6 +193,8 @@ def learn_motion_command(
         raise InputError(f"--bvh-units {bvh_units!r}: expected one of {', '.join(UNITS_MM)}")
     if not fps > 0:
         raise InputError(f"--fps {fps:g}: must be > 0")
+    if max_step_deg is not None and not max_step_deg > 0:
+        raise InputError(f"--max-step-deg {max_step_deg:g}: must be > 0")
     if output.exists() and not overwrite:
         raise InputError(f"{output} exists: pass --overwrite to replace it")
     formats = []
@@ -202,7 +220,7 @@ def learn_motion_command(
         poses_list.append(poses)
         rates.append(clip.fps)
     try:
-        model = learn_motion_model(poses_list, rates, [p.stem for p in clips], target_fps=fps)
+        model = learn_motion_model(poses_list, rates, [p.stem for p in clips], target_fps=fps, max_step_deg=max_step_deg)
     except ValueError as exc:
         raise InputError(f"learn-motion: {exc}") from None
 
@@ -211,7 +229,10 @@ def learn_motion_command(
         command += ["--format", clip_format]
     if "bvh" in formats:
         command += ["--bvh-units", bvh_units]
-    command += ["--fps", f"{fps:g}"] + (["--overwrite"] if overwrite else [])
+    command += ["--fps", f"{fps:g}"]
+    if max_step_deg is not None:
+        command += ["--max-step-deg", f"{max_step_deg:g}"]
+    command += ["--overwrite"] if overwrite else []
     header = (f"body40 motion model: Eq. 2 of Kjellstrom et al. 2010, alpha_t = alpha_(t-1) + nu, nu ~ N(0, C),\n"
               f"C diagonal. std: sqrt(C) per frame at fps, degrees (_deg) and mm (_mm); at another rate f it is\n"
               f"std * sqrt(fps / f). floored: parameters that move in no clip (their std is the floor rule's).\n"

@@ -14,6 +14,11 @@ No public copy of the paper's data exists, so the project makes captures whose t
   end twisted about 120 degrees inwards and the forearms (wrists) about 60 degrees more
   (Section 5.3).
 
+Beyond the paper (:mod:`hoitrack_cli.synth.motion`): ``motion`` performs any mocap clip as it
+is retargeted (``--mocap CLIP``, the stick in the right hand, in both or absent), and ``pick_up``
+walks up to a stick lying on the floor, squats, lifts it with both hands, carries it and puts it
+down.
+
 In ``grasp`` and ``stick_trick`` the stick follows a scripted path and the arms reach it by
 inverse kinematics (:func:`solve_grip`): the palm touches the stick's surface at the contact point
 with the stick along the hand's grip axis (see :mod:`hoitrack_cli.tracking.contact`), so a hand in contact
@@ -47,8 +52,9 @@ from ..tracking.contact import hand_contact_points, palm_geometry, stick_axis_po
 from ..tracking.optimise import levenberg_marquardt
 from .masks import ComposedMasks, NoiseConfig, compose_masks
 
-SCENARIOS = ("walk_stick", "grasp", "stick_trick")
-DEFAULT_FRAMES = {"walk_stick": 60, "grasp": 41, "stick_trick": 41}
+SCENARIOS = ("walk_stick", "grasp", "stick_trick", "motion", "pick_up")
+DEFAULT_FRAMES = {"walk_stick": 60, "grasp": 41, "stick_trick": 41, "pick_up": 120}
+"""Frames of each scenario by default; ``motion``'s default is its clip's length at the rate."""
 NATIVE_RESOLUTION = (1624, 1224)
 DEFAULT_RESOLUTION = (406, 306)
 VOLUME_CENTRE = np.array([0.0, 0.0, 1000.0])
@@ -72,7 +78,8 @@ class SynthSequence:
     subject : dict
         The subject's dimensions (``scale``, ``lengths``, ``radii``) for :func:`body_model`.
     body_poses : ndarray of shape (F, 40)
-    stick_poses : ndarray of shape (F, 6)
+    stick_poses : ndarray of shape (F, 6), or None
+        None: no object in the scene (``motion --stick none``).
     contact : ndarray of shape (F, 2)
         lambda (left hand), rho (right hand): contact coordinate along the stick axis in mm,
         NaN when that hand is not in contact.
@@ -84,7 +91,7 @@ class SynthSequence:
     fps: float
     subject: dict
     body_poses: np.ndarray
-    stick_poses: np.ndarray
+    stick_poses: np.ndarray | None
     contact: np.ndarray
     stick_length: float = 1200.0
     stick_radius: float = 15.0
@@ -93,6 +100,10 @@ class SynthSequence:
     @property
     def n_frames(self) -> int:
         return self.body_poses.shape[0]
+
+    @property
+    def has_stick(self) -> bool:
+        return self.stick_poses is not None
 
 
 # --------------------------------------------------------------------------------------------
@@ -506,9 +517,12 @@ def check_sequence(model: KinematicModel, sequence: SynthSequence) -> dict:
     dict
         ``contact_surface_error_mm``: per hand the largest distance, over frames in contact,
         between the palm centre and the stick surface; ``min_clearance_mm``: the smallest
-        stick-body clearance over frames, hands in contact excluded (they touch by design).
+        stick-body clearance over frames, hands in contact excluded (they touch by design);
+        without a stick ``{}`` and None.
     """
     transforms = forward_kinematics(model, sequence.body_poses)
+    if not sequence.has_stick:
+        return {"contact_surface_error_mm": {}, "min_clearance_mm": None}
     matrices = stick_pose_to_matrix(sequence.stick_poses)
     rendered = model.rendered
     clearance = stick_body_clearance(transforms[:, rendered], model.cones[rendered], matrices,
@@ -564,6 +578,7 @@ def make_sequence(
     stick_length: float = 1200.0,
     stick_radius: float = 15.0,
     mocap: str | Path | None = None,
+    stick: str = "right",
 ) -> SynthSequence:
     """Generate the truth of one scenario.
 
@@ -578,31 +593,47 @@ def make_sequence(
         frame timing (the paper's frames 11, 21, 31), the walk is resampled to real time.
     seed : int
         Seeds the subject (unless given), the sway, and nothing else here.
+    mocap : path, optional
+        The clip: ``walk_stick``'s and ``pick_up``'s walk (default: :func:`find_walk_clip`);
+        ``motion``'s clip (required).
+    stick : {'right', 'both', 'none'}
+        ``motion`` only: how the stick is held (:mod:`hoitrack_cli.synth.motion`).
     """
     if scenario not in SCENARIOS:
         raise InputError(f"unknown scenario {scenario!r}: choose from {', '.join(SCENARIOS)}")
-    n = DEFAULT_FRAMES[scenario] if frames is None else int(frames)
-    minimum = {"walk_stick": 2, "grasp": 31, "stick_trick": 31}[scenario]
-    if n < minimum:
+    if scenario == "motion" and mocap is None:
+        raise InputError("motion: give the clip to perform with --mocap CLIP (DeepMimic .txt/.json or BVH .bvh)")
+    n = (None if scenario == "motion" else DEFAULT_FRAMES[scenario]) if frames is None else int(frames)
+    minimum = {"walk_stick": 2, "grasp": 31, "stick_trick": 31, "motion": 2, "pick_up": 40}[scenario]
+    if n is not None and n < minimum:
         raise InputError(f"--frames {n}: {scenario} needs at least {minimum} frames")
     if not fps > 0:
         raise InputError(f"--fps must be positive, got {fps}")
     rng = np.random.default_rng(seed)
     subject = default_subject(rng) if subject is None else subject
     model = body_model(subject)
+    if scenario in ("motion", "pick_up"):
+        from .motion import motion, pick_up
+
     if scenario == "walk_stick":
-        poses, stick, contact = walk_stick(model, n, rng, stick_length, stick_radius, find_walk_clip(mocap), fps)
+        poses, stick_poses, contact = walk_stick(model, n, rng, stick_length, stick_radius, find_walk_clip(mocap), fps)
     elif scenario == "grasp":
-        poses, stick, contact = grasp(model, n, rng, stick_length, stick_radius)
+        poses, stick_poses, contact = grasp(model, n, rng, stick_length, stick_radius)
+    elif scenario == "stick_trick":
+        poses, stick_poses, contact = stick_trick(model, n, rng, stick_length, stick_radius)
+    elif scenario == "pick_up":
+        poses, stick_poses, contact = pick_up(model, n, rng, stick_length, stick_radius, find_walk_clip(mocap), fps)
     else:
-        poses, stick, contact = stick_trick(model, n, rng, stick_length, stick_radius)
-    sequence = SynthSequence(scenario, float(fps), subject, poses, stick, contact, stick_length, stick_radius)
+        poses, stick_poses, contact = motion(model, n, Path(mocap), fps, stick, stick_length, stick_radius)
+    sequence = SynthSequence(scenario, float(fps), subject, poses, stick_poses, contact, stick_length, stick_radius)
     _require_valid(model, sequence)
     return sequence
 
 
 def _require_valid(model: KinematicModel, sequence: SynthSequence) -> None:
     """Refuse a sequence whose hands do not hold the stick or whose stick cuts the body."""
+    if not sequence.has_stick:
+        return
     checks = check_sequence(model, sequence)
     worst = max(checks["contact_surface_error_mm"].items(), key=lambda item: item[1])
     if worst[1] > CONTACT_TOLERANCE_MM:
@@ -612,7 +643,9 @@ def _require_valid(model: KinematicModel, sequence: SynthSequence) -> None:
             f"stick; try another --seed or --subject"
         )
     if checks["min_clearance_mm"] < 0.0:
-        raise SynthesisError(f"{sequence.scenario}: the stick passes {-checks['min_clearance_mm']:.1f} mm into the body")
+        hint = "; try --stick both or --stick none" if sequence.scenario == "motion" else ""
+        raise SynthesisError(f"{sequence.scenario}: the stick passes {-checks['min_clearance_mm']:.1f} mm into the "
+                             f"body{hint}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -633,16 +666,19 @@ def render_frame(
     capture is reproducible frame by frame whatever order they are made in.
     """
     model = model or body_model(sequence.subject)
-    stick = stick_model(sequence.stick_length, sequence.stick_radius)
     transforms = forward_kinematics(model, sequence.body_poses[frame:frame + 1])
     body = transforms[0, model.rendered]
     points = joint_positions(model, transforms)[0]
     feet = np.array([(points[model.point_index(f"{s}_ankle")] + points[model.point_index(f"{s}_toe")])[:2] / 2.0
                      for s in "lr"])
-    matrix = stick_pose_to_matrix(sequence.stick_poses[frame])[None]
+    if sequence.has_stick:
+        matrix = stick_pose_to_matrix(sequence.stick_poses[frame])[None]
+        cones = stick_model(sequence.stick_length, sequence.stick_radius).cones
+    else:
+        matrix, cones = np.zeros((0, 4, 4)), np.zeros((0, 4))
     rng = np.random.default_rng([seed, frame])
     return {
-        camera.name: compose_masks(camera, body, model.cones[model.rendered], matrix, stick.cones, feet, noise, rng)
+        camera.name: compose_masks(camera, body, model.cones[model.rendered], matrix, cones, feet, noise, rng)
         for camera in rig
     }
 
@@ -651,6 +687,7 @@ def groundtruth_arrays(sequence: SynthSequence) -> dict:
     """Keyword arguments of :func:`hoitrack_cli.io.results.write_groundtruth` for a sequence."""
     model = body_model(sequence.subject)
     transforms = forward_kinematics(model, sequence.body_poses)
+    stick = sequence.has_stick
     return {
         "frames": np.arange(sequence.n_frames),
         "human_pose": sequence.body_poses,
@@ -658,7 +695,7 @@ def groundtruth_arrays(sequence: SynthSequence) -> dict:
         "joints": joint_positions(model, transforms),
         "joint_names": model.point_names,
         "object_pose": sequence.stick_poses,
-        "object_param_names": STICK_PARAM_NAMES,
-        "object_matrix": stick_pose_to_matrix(sequence.stick_poses),
+        "object_param_names": STICK_PARAM_NAMES if stick else None,
+        "object_matrix": stick_pose_to_matrix(sequence.stick_poses) if stick else None,
         "contact": sequence.contact,
     }

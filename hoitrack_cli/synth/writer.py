@@ -84,14 +84,15 @@ def write_synthetic_capture(
         for frame in range(sequence.n_frames):
             for view, masks in render_frame(sequence, rig, frame, noise, seed, model).items():
                 write_mask(partial / view / SILHOUETTE_DIR / frame_name(frame), masks.silhouette)
-                write_mask(partial / view / OBJECT_DIR / frame_name(frame), masks.object_mask)
+                if sequence.has_stick:  # a scene without an object has no object masks
+                    write_mask(partial / view / OBJECT_DIR / frame_name(frame), masks.object_mask)
             if progress is not None:
                 progress(frame + 1, sequence.n_frames)
         subject_yaml = yaml.safe_dump(sequence.subject, sort_keys=True)
+        stick = {"stick_length_mm": sequence.stick_length, "stick_radius_mm": sequence.stick_radius}
         write_groundtruth(partial / "groundtruth.h5", **groundtruth_arrays(sequence),
                           attrs={"hoitrack_version": __version__, "subject": subject_yaml, "fps": sequence.fps,
-                                 "stick_length_mm": sequence.stick_length, "stick_radius_mm": sequence.stick_radius,
-                                 **attrs})
+                                 **(stick if sequence.has_stick else {}), **attrs})
     except OSError as exc:
         raise HoitrackError(f"{root}: writing {partial} failed ({exc.strerror or exc})") from None
     return finish_partial(partial, root)
@@ -176,11 +177,12 @@ def capture_meta(sequence: SynthSequence) -> dict:
     """``capture.yaml`` of a synthetic capture.
 
     The subject entry holds only the stature scale a lab would measure (the subject's true
-    per-part dimensions, which differ from the tracker's defaults, stay in groundtruth.h5).
+    per-part dimensions, which differ from the tracker's defaults, stay in groundtruth.h5). A
+    scene without a stick has no ``object`` entry.
     """
-    return {
-        "fps": float(sequence.fps),
-        "object": {"type": "stick", "length_mm": float(sequence.stick_length),
-                   "radius_mm": float(sequence.stick_radius)},
-        "subject": {"scale": float(sequence.subject.get("scale", 1.0))},
-    }
+    meta = {"fps": float(sequence.fps)}
+    if sequence.has_stick:
+        meta["object"] = {"type": "stick", "length_mm": float(sequence.stick_length),
+                          "radius_mm": float(sequence.stick_radius)}
+    meta["subject"] = {"scale": float(sequence.subject.get("scale", 1.0))}
+    return meta

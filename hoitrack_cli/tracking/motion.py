@@ -216,6 +216,7 @@ def learn_motion_model(
     floor_fraction: float = DEFAULT_FLOOR_FRACTION,
     min_std_deg: float = DEFAULT_MIN_STD_DEG,
     root_translation_rule: str = "horizontal",
+    max_step_deg: float | None = None,
 ) -> MotionModel:
     """Learn the diagonal Eq. 2 noise from body40 pose sequences (see the module docstring).
 
@@ -235,6 +236,10 @@ def learn_motion_model(
     min_std_deg : float
         Lower bound of every angle's std, degrees per frame at ``target_fps`` (> 0).
     root_translation_rule : {'horizontal', 'per_axis'}
+    max_step_deg : float, optional
+        Leave out every angle increment larger than this (degrees per frame at ``target_fps``):
+        a jump of the *representation*, not motion (:func:`representation_jumps`). None (the
+        default): every increment counts, as before.
 
     Returns
     -------
@@ -267,12 +272,22 @@ def learn_motion_model(
     dim = len(param_names)
     angular = angular_mask(param_names)
 
+    if max_step_deg is not None and not (np.isfinite(max_step_deg) and max_step_deg > 0):
+        raise ValueError(f"max_step_deg must be > 0, got {max_step_deg!r}")
     sum_sq, count = np.zeros(dim), np.zeros(dim, dtype=np.int64)
     for poses, fps, name in zip(poses_list, fps_list, names):
         deltas = clip_increments(poses, fps, target_fps, name)
+        n = deltas.shape[0]
+        kept = np.full(dim, n, dtype=np.int64)
+        if max_step_deg is not None:
+            jumps = representation_jumps(deltas, max_step_deg)
+            deltas = np.where(jumps, 0.0, deltas)  # a zero adds nothing to the sum of squares
+            kept -= jumps.sum(axis=0)
+            if jumps.any():
+                _log.info("%s: left out %d increment(s) over %g deg/frame (%s)", name, int(jumps.sum()), max_step_deg,
+                          ", ".join(param_names[d] for d in np.flatnonzero(jumps.any(axis=0))))  # fmt: skip
         moving = np.any(np.abs(deltas) > CONSTANT_TOL, axis=0)
         squares = np.sum(deltas**2, axis=0)
-        n = deltas.shape[0]
         if root_translation_rule == "horizontal":  # root_x and root_y: one pool of 2n increments
             moving[:2] = moving[:2].any()
             squares[:2] = squares[:2].sum()
@@ -280,7 +295,7 @@ def learn_motion_model(
             count[:2] += 2 * n if moving[0] else 0
             moving[:2] = False
         sum_sq[moving] += squares[moving]
-        count[moving] += n
+        count[moving] += kept[moving] if max_step_deg is not None else n
 
     observed = count > 0
     std = np.zeros(dim)
@@ -313,6 +328,19 @@ def learn_motion_model(
         floor_fraction=float(floor_fraction),
         min_std_deg=float(min_std_deg),
     )
+
+
+def representation_jumps(deltas: np.ndarray, max_step_deg: float) -> np.ndarray:
+    """Which angle increments (F, D) exceed ``max_step_deg`` per frame, bool (F, D); never the root translation.
+
+    The retargeting decomposes rotations into Euler angles; where a rotation passes near the
+    gimbal singularity of its order (the root of a crawl, a roll or a spin; a shoulder raised
+    overhead in a dance or a punch), the angles jump to the other branch in one frame (77-178
+    degrees) while the body barely moves. No human joint turns that fast at 30 Hz (a backflip's
+    root: about 24 degrees a frame), so such increments are the representation's, not motion.
+    """
+    deltas = np.asarray(deltas, dtype=np.float64)
+    return (np.abs(deltas) > np.deg2rad(max_step_deg)) & angular_mask()[None, : deltas.shape[1]]
 
 
 def clip_increments(poses: np.ndarray, fps: float, target_fps: float, name: str = "clip") -> np.ndarray:
