@@ -10,7 +10,8 @@ views:
   heldout: none                                               # nothing left to hold out
 frames: {start: 0, stop: null}
 object: {particles: 500, layers: 10}
-human: {particles: 100, layers: 10, object_context: true}
+human: {particles: 100, layers: 10, object_context: true,
+        refine: {steps: 5}}            # 5 Levenberg-Marquardt steps after each frame's annealing (README: Many views)
 contact: {p_letgo: 0.01, threshold_mm: 100, slide_sigma_mm: 10}
 init: {pose: groundtruth}
 output: ../runs/stick_trick_rig.h5

@@ -9,7 +9,9 @@ views:
   heldout: auto                                               # Eq. 7 on the other 4
 frames: {start: 0, stop: null}
 object: {particles: 500, layers: 10}
-human: {particles: 100, layers: 10, object_context: true}
+human: {particles: 100, layers: 10, object_context: true,
+        search: partitioned,           # trunk, then each limb (tracking/partition.py)
+        refine: {steps: 5}}            # 5 Levenberg-Marquardt steps after each frame's annealing (README: Many views)
 contact: {p_letgo: 0.01, threshold_mm: 100, slide_sigma_mm: 10}
 init: {pose: groundtruth}
 output: ../runs/stick_trick_rig4.h5

@@ -248,7 +248,9 @@ def test_a_file_from_before_the_confidence_reads_as_not_assessed(tmp_path):
 # --- a deliberate loss in a run -----------------------------------------------------------------------
 
 KNOCK_FRAME, FRAMES = 3, 9
-FAST = ["object.particles=100", "object.layers=5"]
+# The paper's plain search, no refinement: the loss is measured on the filter the detector was
+# calibrated on, not on whatever the shipped rig4 config adds.
+FAST = ["object.particles=100", "object.layers=5", "human.search=paper", "human.refine.steps=0"]
 
 
 def _knocked_run(enabled: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
