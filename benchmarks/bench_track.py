@@ -24,6 +24,12 @@ shared machine slows each of them alike):
   and decoding, Python between the stages);
 - ``human_overhead_ratio``: the human stage's time per particle-view evaluation over the
   kernel's own time per evaluation in that stage (1.0 = nothing but the kernel).
+- with ``--pyramid K [K ...]``: ``pyramidK_frames_per_s``, the ``track`` case with
+  ``STAGE.pyramid_level=K`` for each stage of ``--pyramid-stages`` (default: object and human;
+  coarse to fine, :mod:`hoitrack_cli.render.pyramid`), in the same rounds, its ratio to
+  ``track_frames_per_s`` and its stage breakdown.
+
+``--set KEY=VALUE`` (repeatable) overrides the config of every case, as ``hoitrack track --set``.
 
 The stages are timed by wrapping the functions below for the timed runs only (time.perf_counter
 around each call, or with ``--cpu`` the main thread's CPU clock, time.thread_time: on a loaded
@@ -34,7 +40,8 @@ an error, not a silent zero. ``--no-stages`` times the runs without the wrappers
 Usage::
 
     python benchmarks/bench_track.py [--frames 20] [--rounds 3] [--capture sample_data/walk_stick] [--threads N]
-                                     [--cpu] [--no-stages]
+                                     [--cpu] [--no-stages] [--set KEY=VALUE ...] [--pyramid K [K ...]]
+                                     [--pyramid-stages object human]
 """
 
 from __future__ import annotations
@@ -154,11 +161,12 @@ class StageClock:
 
 
 def run_once(capture: Path, frames: int, compare: bool, out: Path, threads: int, timed: bool,
-             clock=time.perf_counter) -> tuple[float, dict[str, float], dict[str, float]]:
-    """Seconds per frame of one run, its stage seconds per frame and evaluations per frame."""
+             clock=time.perf_counter, extra: tuple[str, ...] = ()) -> tuple[float, dict[str, float], dict[str, float]]:
+    """Seconds per frame of one run, its stage seconds per frame and evaluations per frame
+    (``extra``: more ``KEY=VALUE`` config overrides)."""
     config = REPO / "configs" / "walk_stick.yaml"
     overrides = [f"capture={capture}", f"frames.stop={frames}", f"compare={'true' if compare else 'false'}",
-                 f"output={out}"]
+                 f"output={out}", *extra]
     plan = pipeline.plan_run(load_config(config, overrides))
     numba.set_num_threads(threads)
     stage_clock = StageClock(clock)
@@ -186,21 +194,32 @@ def main() -> None:
                         help="the main thread's CPU time (time.thread_time) instead of wall time: for comparing "
                              "the single-thread figures on a loaded machine (the default-thread ones then miss "
                              "the workers' share)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a config override for every case (repeatable)")
+    parser.add_argument("--pyramid", type=int, nargs="+", default=[], metavar="K",
+                        help="also time the track case with each stage's pyramid_level=K")
+    parser.add_argument("--pyramid-stages", nargs="+", choices=("object", "human"), default=["object", "human"])
     args = parser.parse_args()
     capture = args.capture.resolve()
     clock = time.thread_time if args.cpu else time.perf_counter
 
-    cases = {"track": (False, args.threads), "single_thread": (False, 1), "compare": (True, args.threads)}
+    base = tuple(args.set)
+    cases = {"track": (False, args.threads, base), "single_thread": (False, 1, base),
+             "compare": (True, args.threads, base)}
+    for level in args.pyramid:
+        cases[f"pyramid{level}"] = (False, args.threads,
+                                    base + tuple(f"{stage}.pyramid_level={level}" for stage in args.pyramid_stages))
     per_frame = {name: [] for name in cases}
     stages = {name: {k: [] for k in STAGES} for name in cases}
     evaluations: dict[str, dict[str, float]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bench.h5"
-        run_once(capture, min(2, args.frames), False, out, args.threads, False)  # load the numba caches
+        for extra in dict.fromkeys(case[2] for case in cases.values()):  # load the numba caches
+            run_once(capture, min(2, args.frames), False, out, args.threads, False, extra=extra)
         for _ in range(args.rounds):
-            for name, (compare, threads) in cases.items():
+            for name, (compare, threads, extra) in cases.items():
                 seconds, stage, evaluations[name] = run_once(capture, args.frames, compare, out, threads,
-                                                             not args.no_stages, clock)
+                                                             not args.no_stages, clock, extra)
                 per_frame[name].append(seconds)
                 for key in STAGES:
                     stages[name][key].append(stage[key])
@@ -220,9 +239,16 @@ def main() -> None:
     print(f"ratio_vs_single_thread: {ratio:.3f}")
     print(f"parallel_efficiency: {ratio / args.threads:.3f}")
     print(f"compare_frames_per_s: {fps['compare']:.3f}")
+    pyramids = [name for name in cases if name.startswith("pyramid")]
+    if base:
+        print(f"# every case with --set {' '.join(base)}")
+    for name in pyramids:
+        print(f"# {name}: the track case with {' '.join(cases[name][2][len(base):])}")
+        print(f"{name}_frames_per_s: {fps[name]:.3f}")
+        print(f"{name}_vs_track_ratio: {fps[name] / fps['track']:.3f}")
     if args.no_stages:
         return
-    for name in ("track", "single_thread"):
+    for name in ("track", "single_thread", *pyramids):
         median = {k: statistics.median(v) for k, v in stages[name].items()}
         print(f"# stages, {name} runs, s per frame (kernel and kinematics/contact are inside their outer stage)")
         for key in STAGES:

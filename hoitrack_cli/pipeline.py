@@ -79,6 +79,7 @@ from .io.results.runs import LABEL_HAND, LABEL_HUMAN, LABEL_OBJECT_CONTEXT, chec
 from .models.body import body_model
 from .models.kinematic import KinematicModel, forward_kinematics, joint_positions
 from .models.stick import STICK_PARAM_NAMES, stick_model, stick_pose_to_matrix
+from .render.pyramid import MaskPyramid
 from .render.spans import ObservedMask
 from .tracking.confidence import LossDetector, LossThresholds, ratios_names
 from .tracking.contact import hand_stick_distances
@@ -572,7 +573,7 @@ class _Session:
             if self.object is not None:
                 self.object.restore({k: state[f"object.{k}"] for k in ("particles", "weights")})
             for run, human in self.humans.items():
-                human.restore({k: state[f"{run or 'human'}.{k}"] for k in ("particles", "weights")})
+                human.restore({k: state[f"{run or 'human'}.{k}"] for k in human.state_keys})
                 prefix = f"{run or 'human'}.confidence."
                 saved = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
                 if saved:  # a checkpoint from before the loss detector starts it afresh
@@ -585,7 +586,9 @@ class _Session:
         plan, cfg = self.plan, self.plan.config
         if plan.has_object:
             self.object = ObjectFilter(self.object_cameras, object_pose, plan.stick_length, plan.stick_radius,
-                                       ObjectSettings(particles=cfg.object.particles, layers=cfg.object.layers))
+                                       ObjectSettings(particles=cfg.object.particles, layers=cfg.object.layers,
+                                                      pyramid_level=cfg.object.pyramid_level,
+                                                      pyramid_fine_layers=cfg.object.pyramid_fine_layers))
         # Depth flips mirror an arm along one view's rays: the ambiguity of a single view. Every
         # further view sees the mirror image as wrong, so with several the flips only waste draws.
         flips = cfg.contact.flip_probability if len(plan.human_views) == 1 else 0.0
@@ -603,6 +606,9 @@ class _Session:
                 flip_within_mm=cfg.contact.flip_within_mm, search=cfg.human.search,
                 partitions=cfg.human.partitions.budgets(),
                 chamfer_weight=cfg.human.chamfer_weight, refine_steps=cfg.human.refine.steps,
+                pyramid_level=cfg.human.pyramid_level, pyramid_fine_layers=cfg.human.pyramid_fine_layers,
+                predict=cfg.human.predict, predict_damping=cfg.human.predict_damping,
+                predict_widen=cfg.human.predict_widen,
             )
             self.humans[run] = HumanFilter(plan.model, self.human_cameras, pose, contact, plan.motion_std,
                                            plan.stick_length, plan.stick_radius, settings)
@@ -664,15 +670,18 @@ class _Session:
         stick = None
         object_fields: dict[str, Any] = {}
         if self.object is not None:
-            observed = [ObservedMask.from_mask(capture.object_mask(v, frame)) for v in plan.object_views]
+            level = plan.config.object.pyramid_level
+            observed = [observed_mask(capture.object_mask(v, frame), level) for v in plan.object_views]
             result = self.object.step(observed, np.random.default_rng([seed, frame, STREAM_OBJECT]))
             stick = result.matrix
             object_fields = {"object_pose": result.pose, "object_matrix": result.matrix,
                              "object_ess": result.ess, "object_error": result.error}
             state.update({f"object.{k}": v for k, v in self.object.state().items()})
-        silhouettes = {v: ObservedMask.from_mask(capture.silhouette(v, frame)) for v in plan.views}
+        level = plan.config.human.pyramid_level
+        silhouettes = {v: observed_mask(capture.silhouette(v, frame), level if v in plan.human_views else 0)
+                       for v in plan.views}
         human_observed = [silhouettes[v] for v in plan.human_views]
-        all_observed = [silhouettes[v] for v in plan.views]
+        all_observed = [m.level(0) if isinstance(m, MaskPyramid) else m for m in silhouettes.values()]
         records = {}
         for run, human in self.humans.items():
             stream = STREAM_HUMAN if run == RUN_MAIN else STREAM_BASELINE
@@ -820,6 +829,15 @@ class _HandSession:
         tracking_view = per_view[plan.views.index(self.view)]
         report = {"error": float(tracking_view), "baseline_error": None, "contact_prob": np.zeros(2), "status": 0}
         return FrameRecord(frame=frame, runs={RUN_MAIN: record}), state, report
+
+
+def observed_mask(mask: np.ndarray, pyramid_level: int) -> ObservedMask | MaskPyramid:
+    """A frame's mask (H, W) prepared for the likelihood: an :class:`ObservedMask`, or with a
+    pyramid level k > 0 a :class:`MaskPyramid` of levels 0..k (built once per view and frame;
+    its level 0 is the ObservedMask)."""
+    if pyramid_level == 0:
+        return ObservedMask.from_mask(mask)
+    return MaskPyramid.from_mask(mask, pyramid_level + 1)
 
 
 def _loss_thresholds(recovery) -> LossThresholds:

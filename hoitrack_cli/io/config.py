@@ -176,13 +176,39 @@ class FramesConfig:
 
 @dataclass(frozen=True)
 class ObjectConfig:
-    """Annealed particle filter of the object (the paper: 500 particles, 10 layers)."""
+    """Annealed particle filter of the object (the paper: 500 particles, 10 layers).
+
+    Attributes
+    ----------
+    pyramid_level : 0, 1 or 2
+        Coarse to fine (issue 17): the annealing layers before the last ``pyramid_fine_layers``
+        weight on the masks and cameras reduced ``2^pyramid_level`` times
+        (:mod:`hoitrack_cli.render.pyramid`, exact on its grid), the last ones and the
+        estimate's error at full resolution. 0 (default): every layer at full resolution, the
+        paper's filter bit for bit.
+    pyramid_fine_layers : int
+        In 1..layers: the last layers at full resolution (default 1).
+    """
 
     particles: int = 500
     layers: int = 10
+    pyramid_level: int = 0
+    pyramid_fine_layers: int = 1
 
     def __post_init__(self) -> None:
         _check_positive(self, "particles", "layers")
+        _check_pyramid_keys(self.pyramid_level, self.pyramid_fine_layers, self.layers)
+
+
+CONFIG_PYRAMID_LEVELS = (0, 1, 2)
+
+
+def _check_pyramid_keys(level: int, fine_layers: int, layers: int) -> None:
+    """``pyramid_level`` in 0..2 and ``pyramid_fine_layers`` in 1..layers (``key: message``)."""
+    if isinstance(level, bool) or level not in CONFIG_PYRAMID_LEVELS:
+        raise ValueError(f"pyramid_level: must be 0, 1 or 2, got {level!r}")
+    if isinstance(fine_layers, bool) or not 1 <= fine_layers <= layers:
+        raise ValueError(f"pyramid_fine_layers: must be in 1..{layers} (the layers), got {fine_layers!r}")
 
 
 @dataclass(frozen=True)
@@ -333,6 +359,30 @@ class HumanConfig:
         refinement") for its measured effect.
     refine : RefineConfig
         Local refinement after the annealing (off by default).
+    pyramid_level : 0, 1 or 2
+        Coarse to fine, as ``object.pyramid_level``: the ``1 - IoU`` of the layers before the
+        last ``pyramid_fine_layers`` on the tracking views' masks reduced ``2^pyramid_level``
+        times (a chamfer term stays at full resolution); with ``search: partitioned`` the
+        temporal layer and each partition's layers but its last ``pyramid_fine_layers``. 0
+        (default): off, bit for bit.
+    pyramid_fine_layers : int
+        In 1..layers (with ``search: partitioned``: 1..the fewest layers of a partition).
+    predict : 'none', 'velocity' or 'root_velocity'
+        ``none`` (default): Eq. 2 as in the paper, a random walk around each particle's last
+        value, bit for bit. ``velocity``: before each frame's diffusion every particle's body is
+        shifted by ``predict_damping x`` the step between the filter's last two estimates (a
+        damped constant-velocity prediction; contact coordinates not shifted; limits kept by
+        reflection; Eq. 4-6 applied after it as without it). For motion faster than the
+        learned random walk follows (a run's ~110 mm a frame against its ~38 mm std).
+        ``root_velocity``: the root's six parameters only (a joint's step between two
+        estimates is mostly their noise, and extrapolating it drifts).
+    predict_damping : float
+        In [0, 1] (default 0.5): the share of the last step carried into the prediction (0.8
+        drifted an arm off on walk_stick's rig: 78 mm against 27.5).
+    predict_widen : float
+        >= 0 (default 0: off). With a prediction, the frame's Eq. 2 std of each predicted
+        parameter becomes ``sqrt(std^2 + (predict_widen x |last step|)^2)``: a fast motion is
+        searched more widely, a still one keeps the learned std.
     """
 
     particles: int = 100
@@ -345,9 +395,22 @@ class HumanConfig:
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
     chamfer_weight: float = 0.0
     refine: RefineConfig = field(default_factory=RefineConfig)
+    pyramid_level: int = 0
+    pyramid_fine_layers: int = 1
+    predict: Literal["none", "velocity", "root_velocity"] = "none"
+    predict_damping: float = 0.5
+    predict_widen: float = 0.0
 
     def __post_init__(self) -> None:
         _check_positive(self, "particles", "layers")
+        if not 0.0 <= self.predict_damping <= 1.0:
+            raise ValueError(f"predict_damping: must be in [0, 1], got {self.predict_damping!r}")
+        if not 0.0 <= self.predict_widen < float("inf"):
+            raise ValueError(f"predict_widen: must be finite and >= 0, got {self.predict_widen!r}")
+        layers = self.layers
+        if self.search == "partitioned":
+            layers = min(budget[2] for budget in self.partitions.budgets())
+        _check_pyramid_keys(self.pyramid_level, self.pyramid_fine_layers, layers)
         if not 0.0 <= self.chamfer_weight < float("inf"):
             raise ValueError(f"chamfer_weight: must be finite and >= 0, got {self.chamfer_weight!r}")
 

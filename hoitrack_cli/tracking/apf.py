@@ -15,7 +15,8 @@ layer ``a = 0 .. A-1`` in processing order:
 
 1. propose: ``alpha = alpha + nu, nu ~ N(0, diag(std_a**2))`` (Eq. 2 with a diagonal C), limits
    respected by reflection (see below), or the ``propose`` hook instead;
-2. evaluate the errors ``e`` of all P particles;
+2. evaluate the errors ``e`` of all P particles (with layer a's own error function when
+   one is given per layer: coarse-to-fine on a mask pyramid);
 3. choose ``beta_a`` (fixed, or by the Deutscher-Reid survival-rate rule) and weight by Eq. 3 in
    log space, ``log w = -beta_a * e``, normalised with log-sum-exp (the full Eq. 3 at layer a's
    beta, as in the paper and Deutscher & Reid, not an increment over the previous layer's);
@@ -85,7 +86,7 @@ Shapes: P particles, D state dimension, A layers. Pure numpy; no file I/O.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -609,9 +610,11 @@ def anneal(
         The previous frame's particles (or an initial set). Not modified.
     std : ndarray of shape (D,)
         Temporal diffusion std, the square root of the diagonal of C in Eq. 2 (0 = frozen).
-    error_fn : callable
+    error_fn : callable, or sequence of A callables
         ``error_fn(particles (P, D)) -> errors (P,)``, e.g. the mean over views of ``1 - IoU``;
-        +inf marks an impossible particle, NaN is an error.
+        +inf marks an impossible particle, NaN is an error. A sequence gives each layer its own
+        function (layer ``a`` weighted by ``error_fn[a]``: coarse-to-fine, a mask pyramid's
+        level per layer); one callable is used for every layer.
     schedule : AnnealingSchedule
     rng : numpy.random.Generator
     weights : ndarray of shape (P,), optional
@@ -640,12 +643,13 @@ def anneal(
             raise ValueError(f"Invalid weights shape {weights.shape}: expected ({n},).")
         particles = particles[resampler(weights, rng)]
 
+    error_fns = layer_error_functions(error_fn, schedule.layers)
     record = _LayerRecord(schedule.layers, dim)
     layer_std = std
     for a in range(schedule.layers):
         record.std[a] = layer_std
         particles = _propose(particles, layer_std, rng, a, limits, propose)
-        errors = _evaluate(error_fn, particles)
+        errors = _evaluate(error_fns[a], particles)
         beta = _layer_beta(errors, schedule, a)
         weights = normalise_log_weights(_log_weights(errors, beta))
         record.store(a, beta, weights, errors)
@@ -731,6 +735,17 @@ def _propose(particles, std, rng, layer, limits, propose) -> np.ndarray:
     if limits is not None and ((proposed < limits[:, 0]) | (proposed > limits[:, 1])).any():
         raise ValueError(f"propose returned particles outside the limits at layer {layer}")
     return proposed
+
+
+def layer_error_functions(error_fn: ErrorFunction | Sequence[ErrorFunction], n_layers: int) -> list[ErrorFunction]:
+    """One error function per layer: ``error_fn`` repeated, or a sequence of ``n_layers`` checked."""
+    if callable(error_fn):
+        return [error_fn] * n_layers
+    error_fns = list(error_fn)
+    if len(error_fns) != n_layers or not all(callable(f) for f in error_fns):
+        raise ValueError(f"error_fn: expected a callable or {n_layers} callables (one per layer), "
+                         f"got {len(error_fns)} entries")
+    return error_fns
 
 
 def _evaluate(error_fn: ErrorFunction, particles: np.ndarray) -> np.ndarray:
@@ -853,6 +868,7 @@ __all__ = [
     "diffuse",
     "effective_sample_size",
     "get_resampler",
+    "layer_error_functions",
     "multinomial_resample",
     "normalise_log_weights",
     "reflect_into_limits",

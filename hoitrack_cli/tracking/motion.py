@@ -61,6 +61,13 @@ grow almost like the interval itself (velocity times dt). Measured on the four D
 at 10 Hz 2.71 times (exponent ~0.9 of the interval), where the rule says 1.41 and 1.73. So for a
 rate *above* the learned one the rule is wide (conservative), and *below* it narrow: learn at the
 tracking rate when it differs (``hoitrack learn-motion --fps 15`` for the paper's 15 Hz rig).
+
+Motion prediction (not in the paper; ``human.predict``, off by default)
+-----------------------------------------------------------------------
+A damped constant-velocity shift applied to the particle set before Eq. 2's diffusion
+(:func:`velocity_shift`, :func:`shift_particles`, :func:`predicted_columns`): every particle, or
+only its root (``root_velocity``), moves by ``damping x`` the step between the tracker's last two
+estimates; the random walk then searches around the extrapolated pose instead of the last one.
 """
 
 from __future__ import annotations
@@ -72,6 +79,7 @@ from typing import Sequence
 import numpy as np
 
 from ..models.body import BODY40_PARAM_NAMES
+from .apf import reflect_into_limits
 
 MODEL_NAME = "body40"
 """The body model a motion model is for (the only one so far)."""
@@ -481,3 +489,84 @@ def resample(poses: np.ndarray, src_fps: float, dst_fps: float, angular=None) ->
     t_src = np.arange(poses.shape[0]) / src_fps
     t_dst = np.arange(n_out) / dst_fps
     return np.stack([np.interp(t_dst, t_src, data[:, d]) for d in range(poses.shape[1])], axis=1)
+
+
+# --------------------------------------------------------------------------------------------
+# Motion prediction (``human.predict``): a damped constant-velocity shift before Eq. 2
+
+PREDICTIONS = ("none", "velocity", "root_velocity")
+"""``none``: the paper's Eq. 2, a zero-order random walk around each particle's last value;
+``velocity``: every particle first moves by ``damping x (estimate_{t-1} - estimate_{t-2})``;
+``root_velocity``: the same for the root's six parameters only (:func:`predicted_columns`)."""
+
+ROOT_NAMES = ("root_x", "root_y", "root_z", "root_yaw", "root_pitch", "root_roll")
+
+
+def predicted_columns(prediction: str, names: Sequence[str] = BODY40_PARAM_NAMES) -> np.ndarray:
+    """Which parameters a prediction moves, shape (D,) of bool: none, all, or the root's.
+
+    Why a root-only variant: the step between two estimates is the true motion plus the
+    estimates' noise (twice its variance). A joint that stands still (an arm carried along a
+    run) has only noise in its step, and extrapolating it feeds the noise back: an estimate
+    jitter of d drifts by ``d damping / (1 - damping)`` where the silhouettes do not pull it back.
+    The root is observed by every silhouette pixel at once, so its estimates are the least
+    noisy and its motion (the ~110 mm a frame of a run) the largest next to Eq. 2's std."""
+    if prediction not in PREDICTIONS:
+        raise ValueError(f"prediction: expected one of {list(PREDICTIONS)}, got {prediction!r}")
+    names = list(names)
+    if prediction == "root_velocity":
+        return np.array([n in ROOT_NAMES for n in names])
+    return np.full(len(names), prediction == "velocity")
+
+DEFAULT_PREDICT_DAMPING = 0.5
+"""The fraction of the last step carried into the next (a damped constant-velocity model). Below
+1 because the step is the difference of two noisy estimates (twice their variance) and a motion
+that stops (the end of a squat, a foot planted) would otherwise be overshot by a whole step. An
+estimate's jitter ``d`` that the silhouettes do not correct drifts by ``d x damping / (1 -
+damping)``: 4 d at 0.8, d at 0.5. Measured (motion suite, seeds 0-1, 8 views, GT init, rig
+configs), 0.5 against 0.8: median over walk/run/jump/kick/pick_up 28 against 29 mm, and on the
+sample rigs walk_stick 27.5 against 77.6 mm (an arm drifted off at 0.8), grasp 29.5 against
+35.9, stick_trick 52.4 against 116.7 (README, "Motion prediction")."""
+
+
+def velocity_shift(previous: np.ndarray, last: np.ndarray, damping: float, periodic: np.ndarray) -> np.ndarray:
+    """The shift of a constant-velocity prediction: ``damping x (last - previous)``, shape (D,).
+
+    Parameters
+    ----------
+    previous, last : ndarray of shape (D,)
+        The filter's estimates of frames t-2 and t-1.
+    damping : float
+        In [0, 1].
+    periodic : ndarray of bool, shape (D,)
+        Angles without limits (body40's root yaw, pitch, roll): their difference is wrapped into
+        [-pi, pi), so two estimates that name one orientation 2 pi apart (a re-initialised pose)
+        predict no spin. The particle filter never wraps its state (:mod:`hoitrack_cli.tracking.apf`),
+        and no body turns half a revolution in a frame, so otherwise the wrap changes nothing.
+    """
+    previous = np.asarray(previous, dtype=np.float64)
+    last = np.asarray(last, dtype=np.float64)
+    periodic = np.asarray(periodic, dtype=bool)
+    if previous.shape != last.shape or previous.ndim != 1 or periodic.shape != last.shape:
+        raise ValueError(f"previous {previous.shape}, last {last.shape} and periodic {periodic.shape} "
+                         "must be the same (D,)")
+    if not 0.0 <= damping <= 1.0:
+        raise ValueError(f"damping must be in [0, 1], got {damping!r}")
+    step = last - previous
+    step[periodic] = (step[periodic] + np.pi) % (2.0 * np.pi) - np.pi
+    return damping * step
+
+
+def shift_particles(particles: np.ndarray, shift: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """Particles (P, D + K) with their first D columns moved by ``shift`` (D,) and reflected into
+    ``limits`` (D, 2) as Eq. 2's diffusion is (:func:`hoitrack_cli.tracking.apf.reflect_into_limits`);
+    the K columns after them (the contact coordinates lambda, rho) unchanged. A new array."""
+    particles = np.asarray(particles, dtype=np.float64)
+    shift = np.asarray(shift, dtype=np.float64)
+    dim = shift.shape[0] if shift.ndim == 1 else -1
+    if dim < 0 or particles.ndim != 2 or particles.shape[1] < dim or not np.isfinite(shift).all():
+        raise ValueError(f"shift must be (D,) finite values for particles (P, D + K), got {shift.shape} "
+                         f"and {particles.shape}")
+    out = particles.copy()
+    out[:, :dim] = reflect_into_limits(particles[:, :dim] + shift, limits)
+    return out

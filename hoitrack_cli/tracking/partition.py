@@ -61,8 +61,10 @@ from .apf import (
     _log_weights,
     _propose,
     beta_for_survival,
+    layer_error_functions,
     normalise_log_weights,
 )
+from .likelihood import pyramid_schedule
 
 # Which body40 parameters each partition searches, by name (side prefix l_ / r_ for the limbs).
 _ARM = ("clavicle_elev", "clavicle_protract", "shoulder_flex", "shoulder_abd", "shoulder_twist", "elbow_flex",
@@ -191,8 +193,10 @@ def anneal_partitioned(
         The previous frame's set (any size N). Not modified.
     std : ndarray of shape (D,)
         The temporal std (Eq. 2); 0 = frozen, as in :func:`apf.anneal`.
-    error_fn : callable
-        ``(P, D) -> (P,)``, the same for every layer (the whole body rendered).
+    error_fn : callable, or sequence of callables
+        ``(P, D) -> (P,)``, the whole body rendered; one for every layer, or one per layer in
+        processing order (``1 + sum`` of the partitions' layers; see
+        :func:`partitioned_pyramid_schedule`).
     temporal_particles : int
         Particles of the temporal layer.
     partitions : sequence of Partition
@@ -226,6 +230,7 @@ def anneal_partitioned(
     if weights is not None or particles.shape[0] != temporal_particles:
         particles = particles[resample_to(start, temporal_particles, rng)]
 
+    error_fns = layer_error_functions(error_fn, len(plan))
     record = _LayerRecord(len(plan), dim)
     partition_std = std
     for a, (mask, count, first) in enumerate(plan):
@@ -233,7 +238,7 @@ def anneal_partitioned(
             layer_std = partition_std * mask
         record.std[a] = layer_std
         particles = _propose(particles, layer_std, rng, a, limits, propose)
-        errors = _evaluate(error_fn, particles)
+        errors = _evaluate(error_fns[a], particles)
         beta = beta_for_survival(errors, survival_rate, beta_max)
         weights = normalise_log_weights(_log_weights(errors, beta))
         record.store(a, beta, weights, errors)
@@ -245,6 +250,27 @@ def anneal_partitioned(
             partition_std = std * factor
         layer_std = layer_std * factor
     return record.result(particles, weights, errors)
+
+
+def partitioned_pyramid_schedule(partitions: Sequence[Partition], level: int, fine_layers: int = 1) -> tuple[int, ...]:
+    """Mask pyramid level of each layer of :func:`anneal_partitioned`, in processing order.
+
+    The temporal layer at ``level``; within each partition, its last ``fine_layers`` layers at
+    full resolution (0) and the ones before at ``level`` (:func:`likelihood.pyramid_schedule`
+    per partition), so every partition ends on the full-resolution masks. ``level = 0``: all 0.
+
+    Raises
+    ------
+    ValueError
+        ``fine_layers`` larger than a partition's layers (naming it).
+    """
+    schedule = [int(level)]
+    for partition in partitions:
+        if fine_layers > partition.layers:
+            raise ValueError(f"pyramid fine_layers {fine_layers} exceeds partition {partition.name}'s "
+                             f"{partition.layers} layers")
+        schedule += pyramid_schedule(partition.layers, level, fine_layers)
+    return tuple(schedule)
 
 
 def _layer_plan(dim: int, temporal_particles: int, partitions: Sequence[Partition]) -> list[tuple]:

@@ -28,6 +28,7 @@ import numpy as np
 from ..core.camera import Camera
 from ..models.kinematic import forward_kinematics
 from ..models.stick import STICK_ROLL_INDEX, stick_model, stick_pose_to_matrix
+from ..render.pyramid import MaskPyramid
 from ..render.spans import DEFAULT_RING_POINTS, ObservedMask
 from .apf import AnnealingSchedule, anneal, particle_set_state, restore_particle_set
 from .chamfer import chamfer_terms, chamfer_views
@@ -40,8 +41,21 @@ from .contact import (
     contact_errors,
     contact_probability,
 )
-from .likelihood import silhouette_errors
-from .partition import anneal_partitioned, body_partitions, evaluations_per_frame
+from .likelihood import pyramid_schedule, silhouette_errors
+from .motion import (
+    DEFAULT_PREDICT_DAMPING,
+    PREDICTIONS,
+    angular_mask,
+    predicted_columns,
+    shift_particles,
+    velocity_shift,
+)
+from .partition import (
+    anneal_partitioned,
+    body_partitions,
+    evaluations_per_frame,
+    partitioned_pyramid_schedule,
+)
 from .refine import refine_body_pose
 
 # Per-frame motion std of the stick at 30 fps (Eq. 2 with a diagonal C): centre 25 mm, azimuth
@@ -53,14 +67,24 @@ STICK_MOTION_STD_30FPS = np.array([25.0, 25.0, 25.0, 0.08, 0.08, 0.0])
 
 @dataclass(frozen=True)
 class ObjectSettings:
-    """The object filter: the paper's 500 particles and 10 layers on all views."""
+    """The object filter: the paper's 500 particles and 10 layers on all views.
+
+    ``pyramid_level`` (0 = off, the paper's filter bit for bit) and ``pyramid_fine_layers``
+    (>= 1): coarse to fine, the annealing layers before the last ``pyramid_fine_layers`` are
+    weighted on the masks and cameras reduced ``2^pyramid_level`` times
+    (:mod:`hoitrack_cli.render.pyramid`; the observed masks must then be :class:`MaskPyramid`
+    holding that level); the last ones and the estimate's error at full resolution.
+    """
 
     particles: int = 500
     layers: int = 10
     motion_std: np.ndarray = field(default_factory=lambda: STICK_MOTION_STD_30FPS.copy())
     ring_points: int = DEFAULT_RING_POINTS
+    pyramid_level: int = 0
+    pyramid_fine_layers: int = 1
 
     def __post_init__(self) -> None:
+        _check_pyramid(self.pyramid_level, self.pyramid_fine_layers, self.layers)
         std = np.asarray(self.motion_std, dtype=np.float64)
         if std.shape != (6,) or np.any(std < 0):
             raise ValueError(f"motion_std must be 6 non-negative values, got {self.motion_std!r}")
@@ -90,16 +114,38 @@ class ObjectFrame:
     error: float
 
 
-def object_error_function(cameras: Sequence[Camera], observed: Sequence[ObservedMask], length: float,
-                          radius: float, ring_points: int = DEFAULT_RING_POINTS) -> Callable[[np.ndarray], np.ndarray]:
-    """Mean over views of ``1 - IoU`` for stick poses (P, 6) -> (P,)."""
+def object_error_function(cameras: Sequence[Camera], observed: Sequence[ObservedMask | MaskPyramid], length: float,
+                          radius: float, ring_points: int = DEFAULT_RING_POINTS,
+                          level: int = 0) -> Callable[[np.ndarray], np.ndarray]:
+    """Mean over views of ``1 - IoU`` for stick poses (P, 6) -> (P,), on mask pyramid ``level``
+    (0: full resolution; k > 0 needs every observation to be a :class:`MaskPyramid`)."""
     cones = stick_model(length, radius).cones
 
     def errors(poses: np.ndarray) -> np.ndarray:
         transforms = stick_pose_to_matrix(poses)[:, None]
-        return silhouette_errors(cameras, observed, transforms, cones, ring_points).mean(axis=1)
+        return silhouette_errors(cameras, observed, transforms, cones, ring_points, level=level).mean(axis=1)
 
     return errors
+
+
+def _check_pyramid(level, fine_layers, layers: int) -> None:
+    """``pyramid_level`` and ``pyramid_fine_layers`` of a filter of ``layers`` layers."""
+    for name, value in (("pyramid_level", level), ("pyramid_fine_layers", fine_layers)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+            raise ValueError(f"{name}: must be an integer >= 0, got {value!r}")
+    if not 1 <= fine_layers <= layers:
+        raise ValueError(f"pyramid_fine_layers: must be in 1..layers ({layers}), got {fine_layers!r}")
+    pyramid_schedule(layers, level, fine_layers)
+
+
+def layer_error_functions(make: Callable[[int], Callable], full: Callable, schedule: Sequence[int]):
+    """The error function of each annealing layer: ``make(level)`` once per level of
+    ``schedule``, ``full`` for level 0. All levels 0: ``full`` itself (one function for every
+    layer, the unchanged filter)."""
+    if not any(schedule):
+        return full
+    by_level = {level: full if level == 0 else make(level) for level in set(schedule)}
+    return [by_level[level] for level in schedule]
 
 
 class ObjectFilter:
@@ -136,9 +182,17 @@ class ObjectFilter:
         self.weights: np.ndarray | None = None
 
     def step(self, observed: Sequence[ObservedMask], rng: np.random.Generator) -> ObjectFrame:
-        """Anneal one frame against the C object masks ``observed``."""
-        error_fn = object_error_function(self.cameras, observed, self.length, self.radius, self.settings.ring_points)
-        result = anneal(self.particles, self.settings.motion_std, error_fn, self.schedule, rng, weights=self.weights)
+        """Anneal one frame against the C object masks ``observed`` (:class:`MaskPyramid` with a
+        ``pyramid_level``)."""
+        settings = self.settings
+
+        def at_level(level: int):
+            return object_error_function(self.cameras, observed, self.length, self.radius, settings.ring_points, level)
+
+        error_fn = at_level(0)
+        schedule = pyramid_schedule(settings.layers, settings.pyramid_level, settings.pyramid_fine_layers)
+        result = anneal(self.particles, settings.motion_std, layer_error_functions(at_level, error_fn, schedule),
+                        self.schedule, rng, weights=self.weights)
         self.particles, self.weights = result.particles, result.weights
         estimate = result.estimate
         return ObjectFrame(estimate, stick_pose_to_matrix(estimate), float(result.ess[-1]),
@@ -220,6 +274,30 @@ class HumanSettings:
     (>= 0): Levenberg-Marquardt steps on the chamfer residuals after the annealing
     (:mod:`hoitrack_cli.tracking.refine`); an accepted refinement replaces the estimate and
     moves every particle by the same offset (:meth:`HumanFilter.step`); 0: none.
+
+    ``pyramid_level`` (0 = off, bit for bit) and ``pyramid_fine_layers`` (>= 1): coarse to fine
+    as in :class:`ObjectSettings`; the ``1 - IoU`` of the layers before the last
+    ``pyramid_fine_layers`` on the mask pyramid's level (the chamfer term stays at full
+    resolution), the estimate's error at full resolution. ``search: partitioned``: the temporal
+    layer coarse and each partition's last ``pyramid_fine_layers`` layers at full resolution
+    (:func:`hoitrack_cli.tracking.partition.partitioned_pyramid_schedule`).
+
+    ``predict``: ``"none"`` is Eq. 2 as the paper has it, a zero-order random walk around each
+    particle's last value, bit for bit. ``"velocity"``: before a frame's temporal layer every
+    particle's body moves by ``predict_damping x (estimate_{t-1} - estimate_{t-2})``, the
+    filter's own last two reported estimates (:func:`hoitrack_cli.tracking.motion.velocity_shift`;
+    root angles wrap-aware), reflected into the limits as the diffusion is; lambda, rho are not
+    moved. Before two estimates exist, and on the first frame after :meth:`HumanFilter.reseed`,
+    there is no shift. The shift comes before the temporal layer's proposal, so Eq. 4's
+    transitions, Eq. 5's ``K`` (the held arms moved onto this frame's stick) and the rejection
+    sampling of Eq. 5-6 apply to the shifted set as to an unshifted one.
+    ``"root_velocity"``: the same for the root's six parameters only (the joints' steps carry
+    more of the estimates' noise than motion: :func:`hoitrack_cli.tracking.motion.predicted_columns`).
+    ``predict_damping`` in [0, 1] (default :data:`~hoitrack_cli.tracking.motion.DEFAULT_PREDICT_DAMPING`).
+    ``predict_widen`` (>= 0, default 0 = off): the adaptive variant, the frame's temporal std of
+    each predicted parameter becomes ``sqrt(std^2 + (predict_widen x |step|)^2)``, ``step`` the
+    undamped last step: a fast motion, whose speed may change by more than Eq. 2's std, is
+    searched more widely; a still one keeps Eq. 2's std.
     """
 
     particles: int = 100
@@ -239,14 +317,27 @@ class HumanSettings:
     partitions: tuple[tuple[str, int, int], ...] = DEFAULT_PARTITIONS
     chamfer_weight: float = 0.0
     refine_steps: int = 0
+    pyramid_level: int = 0
+    pyramid_fine_layers: int = 1
+    predict: str = "none"
+    predict_damping: float = DEFAULT_PREDICT_DAMPING
+    predict_widen: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.predict not in PREDICTIONS:
+            raise ValueError(f"predict: expected one of {list(PREDICTIONS)}, got {self.predict!r}")
+        if not 0.0 <= self.predict_damping <= 1.0:
+            raise ValueError(f"predict_damping: must be in [0, 1], got {self.predict_damping!r}")
+        if not (np.isfinite(self.predict_widen) and self.predict_widen >= 0):
+            raise ValueError(f"predict_widen: must be finite and >= 0, got {self.predict_widen!r}")
         if self.search not in HUMAN_SEARCHES:
             raise ValueError(f"search: expected one of {list(HUMAN_SEARCHES)}, got {self.search!r}")
         if not (np.isfinite(self.chamfer_weight) and self.chamfer_weight >= 0):
             raise ValueError(f"chamfer_weight: must be finite and >= 0, got {self.chamfer_weight!r}")
         if isinstance(self.refine_steps, bool) or int(self.refine_steps) != self.refine_steps or self.refine_steps < 0:
             raise ValueError(f"refine_steps: must be an integer >= 0, got {self.refine_steps!r}")
+        _check_pyramid(self.pyramid_level, self.pyramid_fine_layers,
+                       self.layers if self.search == "paper" else min(p[2] for p in self.partitions))
 
 
 @dataclass(frozen=True)
@@ -291,7 +382,7 @@ class HumanFrame:
 def human_error_function(model, camera: Camera | Sequence[Camera], observed: ObservedMask | Sequence[ObservedMask],
                          ring_points: int = DEFAULT_RING_POINTS,
                          stick: tuple[np.ndarray, np.ndarray] | None = None,
-                         chamfer_weight: float = 0.0) -> Callable[[np.ndarray], np.ndarray]:
+                         chamfer_weight: float = 0.0, level: int = 0) -> Callable[[np.ndarray], np.ndarray]:
     """Eq. 3's ``1 - IoU`` of the body silhouette in the tracking view, for particles (P, D + 2) -> (P,).
 
     Parameters
@@ -304,9 +395,12 @@ def human_error_function(model, camera: Camera | Sequence[Camera], observed: Obs
     chamfer_weight : float
         > 0 adds ``chamfer_weight x`` the chamfer term of each view
         (:func:`hoitrack_cli.tracking.chamfer.chamfer_terms`) to its ``1 - IoU`` before the mean.
+    level : int
+        Mask pyramid level of the ``1 - IoU`` (0: full resolution; k > 0 needs :class:`MaskPyramid`
+        observations); the chamfer term is at full resolution.
     """
     cameras = [camera] if isinstance(camera, Camera) else list(camera)
-    masks = [observed] if isinstance(observed, ObservedMask) else list(observed)
+    masks = _as_list(observed)
     rendered = model.rendered
     cones = model.cones[rendered]
     if stick is not None:
@@ -318,13 +412,23 @@ def human_error_function(model, camera: Camera | Sequence[Camera], observed: Obs
             stick_part = np.broadcast_to(stick[0], (transforms.shape[0], 1, 4, 4))
             transforms = np.concatenate([transforms, stick_part], axis=1)
         transforms = np.ascontiguousarray(transforms)
-        per_view = silhouette_errors(cameras, masks, transforms, cones, ring_points)
+        per_view = silhouette_errors(cameras, masks, transforms, cones, ring_points, level=level)
         if chamfer_weight > 0:
             per_view = per_view + chamfer_weight * chamfer_terms(cameras, views, transforms, cones)
         return per_view.mean(axis=1)
 
-    views = chamfer_views(masks) if chamfer_weight > 0 else None
+    views = chamfer_views(_full_resolution(masks)) if chamfer_weight > 0 else None
     return errors
+
+
+def _as_list(observed) -> list:
+    """One observation (ObservedMask or MaskPyramid) or a sequence of them, as a list."""
+    return [observed] if isinstance(observed, (ObservedMask, MaskPyramid)) else list(observed)
+
+
+def _full_resolution(masks: Sequence[ObservedMask | MaskPyramid]) -> list[ObservedMask]:
+    """Level 0 of each observation."""
+    return [m.level(0) if isinstance(m, MaskPyramid) else m for m in masks]
 
 
 class HumanFilter:
@@ -375,6 +479,10 @@ class HumanFilter:
         self.schedule = AnnealingSchedule(layers=settings.layers)
         self.proposal = None
         self.refined_frames = 0
+        # The last two reported estimates (rows t-2, t-1; NaN = none yet) for settings.predict.
+        self.history = np.full((2, self.dim), np.nan)
+        self.periodic = angular_mask(model.param_names) & ~np.isfinite(model.limits).any(axis=1)
+        self.predicted = predicted_columns(settings.predict, model.param_names)
 
     @property
     def evaluations_per_frame(self) -> int:
@@ -394,14 +502,32 @@ class HumanFilter:
                                             _first_camera(self.camera).center)
         self.proposal.start_frame(stick)
         error_fn = self.error_function(observed, stick_matrix)
-        result = self._anneal(error_fn, rng)
+        std = self._predict()
+        result = self._anneal(self._layer_error_functions(observed, stick_matrix, error_fn), rng, std)
         self.particles, self.weights = result.particles, result.weights
-        masks = [observed] if isinstance(observed, ObservedMask) else list(observed)
+        masks = _full_resolution(_as_list(observed))
         frame = _human_estimate(self.particles, self.weights, self.dim, result, self.proposal, error_fn,
                                 empty=all(m.area == 0 for m in masks))
         if settings.refine_steps > 0 and not frame.empty:
             frame = self._refine(frame, masks, stick, error_fn)
+        self.history = np.stack([self.history[1], frame.pose])
         return frame
+
+    def _predict(self) -> np.ndarray:
+        """``settings.predict``: shift the particle set by the damped last step of the estimates
+        (:class:`HumanSettings`); nothing before two estimates exist. Returns the frame's temporal
+        std (D + 2,): Eq. 2's, widened by ``predict_widen x |step|`` in quadrature on the
+        predicted columns."""
+        settings = self.settings
+        if settings.predict == "none" or not np.isfinite(self.history).all():
+            return self.std
+        step = velocity_shift(self.history[0], self.history[1], 1.0, self.periodic)
+        step[~self.predicted] = 0.0
+        self.particles = shift_particles(self.particles, settings.predict_damping * step, self.limits[: self.dim])
+        if settings.predict_widen == 0:
+            return self.std
+        return np.concatenate([np.hypot(self.std[: self.dim], settings.predict_widen * np.abs(step)),
+                               self.std[self.dim:]])
 
     def _refine(self, frame: HumanFrame, masks: Sequence[ObservedMask], stick: np.ndarray | None,
                 error_fn) -> HumanFrame:
@@ -432,16 +558,27 @@ class HumanFilter:
         return dataclasses.replace(frame, pose=refined, error=error)
 
     def error_function(self, observed: ObservedMask | Sequence[ObservedMask],
-                       stick_matrix: np.ndarray | None) -> Callable[[np.ndarray], np.ndarray]:
+                       stick_matrix: np.ndarray | None, level: int = 0) -> Callable[[np.ndarray], np.ndarray]:
         """The error this filter weights by on a frame's tracking-view silhouettes, with the stick
-        (4, 4) rendered with the body when it does so: particles (P, D [+ 2]) -> (P,)."""
+        (4, 4) rendered with the body when it does so: particles (P, D [+ 2]) -> (P,); on mask
+        pyramid ``level`` (0: full resolution, the estimate's error)."""
         settings = self.settings
         stick = stick_matrix if settings.object_context else None
         rendered_stick = None
         if stick is not None and settings.render_object:
             rendered_stick = (np.asarray(stick, dtype=np.float64), stick_model(self.stick_length, self.stick_radius).cones)
         return human_error_function(self.model, self.camera, observed, settings.ring_points, rendered_stick,
-                                    chamfer_weight=settings.chamfer_weight)
+                                    chamfer_weight=settings.chamfer_weight, level=level)
+
+    def _layer_error_functions(self, observed, stick_matrix: np.ndarray | None, full: Callable):
+        """Each annealing layer's error function (``settings.pyramid_level``; ``full`` when 0)."""
+        settings = self.settings
+        if self.partitions is None:
+            schedule = pyramid_schedule(settings.layers, settings.pyramid_level, settings.pyramid_fine_layers)
+        else:
+            schedule = partitioned_pyramid_schedule(self.partitions, settings.pyramid_level,
+                                                    settings.pyramid_fine_layers)
+        return layer_error_functions(lambda level: self.error_function(observed, stick_matrix, level), full, schedule)
 
     def reseed(self, pose: np.ndarray, contact: np.ndarray) -> None:
         """Replace the particle set by ``pose`` (D,) and ``contact`` (2,; NaN = none) in every
@@ -458,21 +595,39 @@ class HumanFilter:
         count = self.particles.shape[0]
         self.particles = np.repeat(state[None], count, axis=0)
         self.weights = np.full(count, 1.0 / count)
+        self.history = np.stack([np.full(self.dim, np.nan), pose])  # the lost estimates' step is no velocity
 
-    def _anneal(self, error_fn, rng: np.random.Generator):
-        """One frame of the configured search (``settings.search``)."""
+    def _anneal(self, error_fn, rng: np.random.Generator, std: np.ndarray | None = None):
+        """One frame of the configured search (``settings.search``), with the temporal ``std``
+        (D + 2,; default Eq. 2's)."""
+        std = self.std if std is None else std
         if self.partitions is None:
-            return anneal(self.particles, self.std, error_fn, self.schedule, rng, weights=self.weights,
+            return anneal(self.particles, std, error_fn, self.schedule, rng, weights=self.weights,
                           limits=self.limits, propose=self.proposal)
-        return anneal_partitioned(self.particles, self.std, error_fn, self.settings.particles, self.partitions, rng,
+        return anneal_partitioned(self.particles, std, error_fn, self.settings.particles, self.partitions, rng,
                                   weights=self.weights, limits=self.limits, propose=self.proposal)
 
+    @property
+    def state_keys(self) -> tuple[str, ...]:
+        """The names :meth:`state` returns (and :meth:`restore` needs)."""
+        return ("particles", "weights") + (("history",) if self.settings.predict != "none" else ())
+
     def state(self) -> dict[str, np.ndarray]:
-        """The particle set, to restore a resumed run exactly (:meth:`restore`)."""
-        return particle_set_state(self.particles, self.weights)
+        """The particle set, to restore a resumed run exactly (:meth:`restore`); with
+        ``settings.predict`` also the last two estimates (``history``, (2, D), NaN = none yet)."""
+        state = particle_set_state(self.particles, self.weights)
+        if self.settings.predict != "none":
+            state["history"] = self.history.copy()
+        return state
 
     def restore(self, state: dict[str, np.ndarray]) -> None:
         self.particles, self.weights = restore_particle_set(state, self.particles.shape)
+        if self.settings.predict != "none":
+            history = np.array(state["history"], dtype=np.float64)
+            if history.shape != (2, self.dim):
+                raise ValueError(f"a saved estimate history of shape {history.shape} does not fit this filter "
+                                 f"(2, {self.dim})")
+            self.history = history
 
 
 def track_human(
