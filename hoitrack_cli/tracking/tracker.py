@@ -538,9 +538,7 @@ class HumanFilter:
         from the refined pose instead of redoing the same correction. ``refined_frames`` counts them."""
         settings = self.settings
         cameras = [self.camera] if isinstance(self.camera, Camera) else list(self.camera)
-        rendered_stick = None
-        if stick is not None and settings.render_object:
-            rendered_stick = (np.asarray(stick, dtype=np.float64), stick_model(self.stick_length, self.stick_radius).cones)
+        rendered_stick = self._rendered_stick(stick)
         refined = refine_body_pose(self.model, cameras, chamfer_views(masks), frame.pose, settings.refine_steps,
                                    rendered_stick).x
         error = float(error_fn(np.concatenate([refined, frame.contact])[None])[0])
@@ -557,6 +555,14 @@ class HumanFilter:
         self.refined_frames += 1
         return dataclasses.replace(frame, pose=refined, error=error)
 
+    def _rendered_stick(self, stick: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
+        """(matrix (4, 4), cones (1, 4)) of the stick drawn with every particle's body when
+        ``render_object`` is on (Section 4.1's joint rendering), else None; ``stick`` is None
+        without object context."""
+        if stick is None or not self.settings.render_object:
+            return None
+        return np.asarray(stick, dtype=np.float64), stick_model(self.stick_length, self.stick_radius).cones
+
     def error_function(self, observed: ObservedMask | Sequence[ObservedMask],
                        stick_matrix: np.ndarray | None, level: int = 0) -> Callable[[np.ndarray], np.ndarray]:
         """The error this filter weights by on a frame's tracking-view silhouettes, with the stick
@@ -564,9 +570,7 @@ class HumanFilter:
         pyramid ``level`` (0: full resolution, the estimate's error)."""
         settings = self.settings
         stick = stick_matrix if settings.object_context else None
-        rendered_stick = None
-        if stick is not None and settings.render_object:
-            rendered_stick = (np.asarray(stick, dtype=np.float64), stick_model(self.stick_length, self.stick_radius).cones)
+        rendered_stick = self._rendered_stick(stick)
         return human_error_function(self.model, self.camera, observed, settings.ring_points, rendered_stick,
                                     chamfer_weight=settings.chamfer_weight, level=level)
 
