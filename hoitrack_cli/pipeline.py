@@ -81,7 +81,7 @@ from .models.kinematic import KinematicModel, forward_kinematics, joint_position
 from .models.stick import STICK_PARAM_NAMES, stick_model, stick_pose_to_matrix
 from .render.pyramid import MaskPyramid
 from .render.spans import ObservedMask
-from .tracking.confidence import LossDetector, LossThresholds, ratios_names
+from .tracking.confidence import LossDetector, ratios_names
 from .tracking.contact import hand_stick_distances
 from .tracking.tracker import (
     HumanFilter,
@@ -612,7 +612,7 @@ class _Session:
             )
             self.humans[run] = HumanFilter(plan.model, self.human_cameras, pose, contact, plan.motion_std,
                                            plan.stick_length, plan.stick_radius, settings)
-            self.detectors[run] = LossDetector(_loss_thresholds(cfg.human.recovery), plan.fps)
+            self.detectors[run] = LossDetector(cfg.human.recovery.thresholds(), plan.fps)
 
     def _bootstrap(self, frame: int) -> np.ndarray:
         """``init.bootstrap``: search the first frame on ``plan.init.views`` from a standing pose
@@ -838,12 +838,6 @@ def observed_mask(mask: np.ndarray, pyramid_level: int) -> ObservedMask | MaskPy
     if pyramid_level == 0:
         return ObservedMask.from_mask(mask)
     return MaskPyramid.from_mask(mask, pyramid_level + 1)
-
-
-def _loss_thresholds(recovery) -> LossThresholds:
-    """The loss detector's thresholds from ``human.recovery``."""
-    return LossThresholds(fit_max=recovery.fit_max, fit_ratio=recovery.fit_ratio, spread_max=recovery.spread_max,
-                          ess_min=recovery.ess_min, speed_max_mm_s=recovery.speed_max_mm_s, window=recovery.window)
 
 
 def frame_status(estimate: HumanFrame) -> Status:

@@ -69,6 +69,7 @@ from typing import Any, Literal, Union
 import yaml
 
 from ..core.errors import ConfigError, HoitrackError
+from ..tracking.confidence import LossThresholds
 
 __all__ = [
     "RunConfig",
@@ -281,12 +282,13 @@ class RecoveryConfig:
     """
 
     enabled: bool = False
-    fit_max: float = 0.6
-    fit_ratio: float = 1.8
-    spread_max: float = 0.4
-    ess_min: float = 0.05
-    speed_max_mm_s: float = 15000.0
-    window: int = 10
+    # The detector's thresholds: defaults and checks are LossThresholds' own.
+    fit_max: float = LossThresholds.fit_max
+    fit_ratio: float = LossThresholds.fit_ratio
+    spread_max: float = LossThresholds.spread_max
+    ess_min: float = LossThresholds.ess_min
+    speed_max_mm_s: float = LossThresholds.speed_max_mm_s
+    window: int = LossThresholds.window
     particles: int = 200
     layers: int = 4
     std_factor: float = 0.5
@@ -294,11 +296,13 @@ class RecoveryConfig:
 
     def __post_init__(self) -> None:
         _check_positive(self, "window", "particles", "layers", "retry_after")
-        for name in ("fit_max", "fit_ratio", "spread_max", "speed_max_mm_s", "std_factor"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
-        if not 0 <= self.ess_min < 1:
-            raise ValueError(f"ess_min: must be in [0, 1), got {self.ess_min}")
+        if not self.std_factor > 0:
+            raise ValueError(f"std_factor: must be > 0, got {self.std_factor}")
+        self.thresholds()
+
+    def thresholds(self) -> LossThresholds:
+        """The loss detector's thresholds (:class:`~hoitrack_cli.tracking.confidence.LossThresholds`)."""
+        return LossThresholds(**{f.name: getattr(self, f.name) for f in dataclasses.fields(LossThresholds)})
 
 
 @dataclass(frozen=True)
