@@ -183,7 +183,13 @@ def learn_motion_command(
     """Learn the diagonal motion noise C of Eq. 2 (body40) from mocap clips and write it as YAML."""
     import shlex
 
-    from ..io.mocap import UNITS_MM, read_bvh, read_deepmimic, retarget_to_body40
+    from ..io.mocap import (
+        UNITS_MM,
+        clip_format_from_extension,
+        read_bvh,
+        read_deepmimic,
+        retarget_to_body40,
+    )
     from ..io.motion_file import motion_model_to_dict, write_motion_model
     from ..tracking.motion import clip_increments, group_summary, learn_motion_model
 
@@ -201,8 +207,8 @@ def learn_motion_command(
     for path in clips:
         kind = clip_format
         if kind == "auto":
-            kind = {".bvh": "bvh", ".txt": "deepmimic", ".json": "deepmimic"}.get(path.suffix.lower(), "")
-            if not kind:
+            kind = clip_format_from_extension(path)
+            if kind is None:
                 raise InputError(f"{path}: cannot tell the format from the extension {path.suffix!r}: pass "
                                  "--format deepmimic or --format bvh")
         formats.append(kind)

@@ -321,6 +321,15 @@ _DOF_COUNT = {"fixed": 0, "spherical": 3, "revolute": 1, "continuous": 1}
 _VALUE_COUNT = {"fixed": 0, "spherical": 4, "revolute": 1, "continuous": 1}
 
 
+# A clip's format by its file extension (the CLI's ``--format auto``).
+CLIP_FORMATS = {".bvh": "bvh", ".txt": "deepmimic", ".json": "deepmimic"}
+
+
+def clip_format_from_extension(path: str | Path) -> str | None:
+    """``'bvh'`` or ``'deepmimic'`` by ``path``'s extension (:data:`CLIP_FORMATS`); None for another."""
+    return CLIP_FORMATS.get(Path(path).suffix.lower())
+
+
 def read_deepmimic(path: str | Path, urdf: str | Path | None = None, scale: float = DEEPMIMIC_SCALE) -> MocapClip:
     """Read a DeepMimic motion clip (JSON) with its URDF skeleton.
 

@@ -95,15 +95,15 @@ CARRY_OFFSET_MM = np.array([300.0, 0.0, 50.0])
 
 def read_clip(path: str | Path):
     """A DeepMimic (``.txt``, ``.json``) or BVH (``.bvh``, centimetres) clip, by extension."""
-    from ..io.mocap import read_bvh, read_deepmimic
+    from ..io.mocap import clip_format_from_extension, read_bvh, read_deepmimic
 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"--mocap {path}: no such file")
-    suffix = path.suffix.lower()
-    if suffix == ".bvh":
+    kind = clip_format_from_extension(path)
+    if kind == "bvh":
         return read_bvh(path)
-    if suffix in (".txt", ".json"):
+    if kind == "deepmimic":
         return read_deepmimic(path)
     raise InputError(f"--mocap {path}: cannot tell the format from the extension {path.suffix!r} "
                      "(.txt/.json DeepMimic, .bvh BVH)")  # fmt: skip
