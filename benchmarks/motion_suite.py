@@ -204,16 +204,22 @@ def _lag(value, never) -> str:
 
 
 def write_outputs(rows: list[dict], out: Path) -> None:
+    """OUT.json and OUT.csv, each written beside and then moved into place, so an interruption mid-write
+    leaves the previous complete file."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(rows, indent=1), encoding="utf-8")
+    partial = out.with_suffix(".json.partial")
+    partial.write_text(json.dumps(rows, indent=1), encoding="utf-8")
+    partial.replace(out.with_suffix(".json"))
     fields = [k for k in rows[0] if k != "per_frame_mm"] + ["p95_mm", "max_mm", "lost_frames"]
-    with out.with_suffix(".csv").open("w", newline="", encoding="utf-8") as f:
+    partial = out.with_suffix(".csv.partial")
+    with partial.open("w", newline="", encoding="utf-8") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         for r in rows:
             e = np.asarray(r["per_frame_mm"])
             writer.writerow({**{k: r[k] for k in fields[:-3]}, "p95_mm": float(np.percentile(e, 95)),
                              "max_mm": float(e.max()), "lost_frames": int((e > LOST_MM).sum())})
+    partial.replace(out.with_suffix(".csv"))
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -231,6 +237,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         "(default: a temporary folder, removed afterwards)")
     parser.add_argument("--out", type=Path, default=REPO / "runs" / "motion_suite", help="per-run figures: "
                         "OUT.csv and OUT.json (default runs/motion_suite)")
+    parser.add_argument("--resume", action="store_true", help="keep the runs already in OUT.json (from a suite "
+                        "that was interrupted, with the same options) and run only the others")
     args = parser.parse_args(argv)
     preset = QUICK if args.quick else {"clips": list(DEFAULT_CLIPS), "frames": 30, "seeds": [0, 1, 2],
                                        "modes": list(MODES), "inits": list(INITS)}
@@ -245,17 +253,34 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return args
 
 
+def run_key(row: dict) -> tuple:
+    return row["sequence"], row["seed"], row["mode"], row["init"]
+
+
+def earlier_rows(args: argparse.Namespace) -> list[dict]:
+    """With ``--resume``, the runs already in OUT.json (written after every run), so a suite that was
+    interrupted goes on where it stopped instead of starting again."""
+    path = args.out.with_suffix(".json")
+    if not args.resume or not path.is_file():
+        return []
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
 def run_suite(args: argparse.Namespace, work: Path) -> list[dict]:
-    rows = []
+    rows = earlier_rows(args)
+    done = {run_key(r) for r in rows}
     for name in args.clips:
         for seed in args.seeds:
+            todo = [(m, i) for m in args.modes for i in args.inits if (name, seed, m, i) not in done]
+            if not todo:
+                continue
             capture = synthesise(name, seed, args.frames, work / "captures")
-            for mode in args.modes:
-                for init in args.inits:
-                    row = track_one(name, mode, init, capture, work / "runs", args.frames, seed, args.overrides)
-                    rows.append(row)
-                    print(f"{name} seed {seed} {mode} views {init}: mean {np.mean(row['per_frame_mm']):.0f} mm, "
-                          f"{row['seconds']:.0f} s", file=sys.stderr, flush=True)
+            for mode, init in todo:
+                row = track_one(name, mode, init, capture, work / "runs", args.frames, seed, args.overrides)
+                rows.append(row)
+                write_outputs(rows, args.out)  # after every run: an interruption loses nothing finished
+                print(f"{name} seed {seed} {mode} views {init}: mean {np.mean(row['per_frame_mm']):.0f} mm, "
+                      f"{row['seconds']:.0f} s", file=sys.stderr, flush=True)
     return rows
 
 
@@ -268,6 +293,9 @@ def main(argv: list[str] | None = None) -> int:
     else:
         with tempfile.TemporaryDirectory(prefix="motion_suite_") as tmp:
             rows = run_suite(args, Path(tmp))
+    if not rows:
+        print("no runs", file=sys.stderr)
+        return 1
     write_outputs(rows, args.out)
     print(f"motion suite: seeds {' '.join(map(str, args.seeds))}, {args.frames} frames, joint error = per-frame "
           f"mean over body40's points (mm), lost = fraction of frames > {LOST_MM:.0f} mm; frames pooled over seeds")
