@@ -56,16 +56,21 @@ BODY40_PART_NAMES: tuple[str, ...] = tuple(body_model().segment_names[j] for j i
 def standing_height(model: KinematicModel) -> float:
     """Root height (mm) at which the zero pose stands with the soles on the ground plane."""
     zero = np.zeros((1, model.n_params))
-    transforms = forward_kinematics(model, zero)
-    lowest = np.inf
-    for j in model.rendered:
-        z0, z1, r0, r1 = model.cones[j]
-        # The lowest point of a cone in the world: its axis end minus the radius along world z.
-        for z, r in ((z0, r0), (z1, r1)):
-            centre = transforms[0, j, :3, :3] @ [0.0, 0.0, z] + transforms[0, j, :3, 3]
-            axis = transforms[0, j, :3, 2]
-            lowest = min(lowest, centre[2] - r * np.sqrt(max(0.0, 1.0 - axis[2] ** 2)))
-    return -lowest
+    transforms = forward_kinematics(model, zero)[:, model.rendered]
+    return -float(lowest_points(transforms, model.cones[model.rendered])[0])
+
+
+def lowest_points(transforms: np.ndarray, cones: np.ndarray) -> np.ndarray:
+    """The height (world z, mm) of the lowest point of every pose's parts, shape (P,).
+
+    ``transforms`` (P, R, 4, 4) of the R parts ``cones`` (R, 4: ``z0, z1, r0, r1``). A cone's
+    lowest point is the lower of its two end circles' lowest points: the axis end less the radius
+    times the axis' horizontal extent.
+    """
+    axis_z = transforms[:, :, 2, 2]
+    side = np.sqrt(np.maximum(0.0, 1.0 - axis_z**2))
+    ends = [transforms[:, :, 2, 3] + axis_z * cones[:, k] - cones[:, 2 + k] * side for k in (0, 1)]
+    return np.minimum(ends[0], ends[1]).min(axis=1)
 
 
 def standing_pose(model: KinematicModel, position_xy=(0.0, 0.0), heading: float = 0.0) -> np.ndarray:

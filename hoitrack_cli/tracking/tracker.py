@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.camera import Camera
+from ..models.body import lowest_points
 from ..models.kinematic import forward_kinematics
 from ..models.stick import STICK_ROLL_INDEX, stick_model, stick_pose_to_matrix
 from ..render.pyramid import MaskPyramid
@@ -245,6 +246,8 @@ def track_object(
 
 
 HUMAN_SEARCHES = ("paper", "partitioned")
+FLOOR_MM = 10.0
+"""The unit of ``floor_weight``: a body this far below the floor costs ``floor_weight``."""
 # The partitioned search's budget: 100 (temporal layer) + 100 x 3 + 4 x 50 x 3 = 1000 evaluations
 # a frame, the paper's 100 x 10.
 DEFAULT_PARTITIONS = (("trunk", 100, 3), ("l_arm", 50, 3), ("r_arm", 50, 3), ("l_leg", 50, 3), ("r_leg", 50, 3))
@@ -298,6 +301,11 @@ class HumanSettings:
     each predicted parameter becomes ``sqrt(std^2 + (predict_widen x |step|)^2)``, ``step`` the
     undamped last step: a fast motion, whose speed may change by more than Eq. 2's std, is
     searched more widely; a still one keeps Eq. 2's std.
+
+    ``floor_weight`` (>= 0, default 0 = off, bit for bit): every millimetre the body's lowest
+    point lies below the floor (z = 0) adds ``floor_weight / FLOOR_MM`` to a particle's error
+    (:func:`human_error_function`): no body goes through the floor, but a silhouette's shadow
+    under the feet draws the legs into it.
     """
 
     particles: int = 100
@@ -322,8 +330,11 @@ class HumanSettings:
     predict: str = "none"
     predict_damping: float = DEFAULT_PREDICT_DAMPING
     predict_widen: float = 0.0
+    floor_weight: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.floor_weight) and self.floor_weight >= 0):
+            raise ValueError(f"floor_weight: must be finite and >= 0, got {self.floor_weight!r}")
         if self.predict not in PREDICTIONS:
             raise ValueError(f"predict: expected one of {list(PREDICTIONS)}, got {self.predict!r}")
         if not 0.0 <= self.predict_damping <= 1.0:
@@ -382,7 +393,8 @@ class HumanFrame:
 def human_error_function(model, camera: Camera | Sequence[Camera], observed: ObservedMask | Sequence[ObservedMask],
                          ring_points: int = DEFAULT_RING_POINTS,
                          stick: tuple[np.ndarray, np.ndarray] | None = None,
-                         chamfer_weight: float = 0.0, level: int = 0) -> Callable[[np.ndarray], np.ndarray]:
+                         chamfer_weight: float = 0.0, level: int = 0,
+                         floor_weight: float = 0.0) -> Callable[[np.ndarray], np.ndarray]:
     """Eq. 3's ``1 - IoU`` of the body silhouette in the tracking view, for particles (P, D + 2) -> (P,).
 
     Parameters
@@ -398,11 +410,15 @@ def human_error_function(model, camera: Camera | Sequence[Camera], observed: Obs
     level : int
         Mask pyramid level of the ``1 - IoU`` (0: full resolution; k > 0 needs :class:`MaskPyramid`
         observations); the chamfer term is at full resolution.
+    floor_weight : float
+        > 0 adds ``floor_weight`` per :data:`FLOOR_MM` the body's lowest point lies below the
+        floor (z = 0), after the mean over views.
     """
     cameras = [camera] if isinstance(camera, Camera) else list(camera)
     masks = _as_list(observed)
     rendered = model.rendered
     cones = model.cones[rendered]
+    n_body = len(rendered)  # the body's parts; the stick (after them) may touch the floor
     if stick is not None:
         cones = np.concatenate([cones, stick[1]])
 
@@ -415,7 +431,11 @@ def human_error_function(model, camera: Camera | Sequence[Camera], observed: Obs
         per_view = silhouette_errors(cameras, masks, transforms, cones, ring_points, level=level)
         if chamfer_weight > 0:
             per_view = per_view + chamfer_weight * chamfer_terms(cameras, views, transforms, cones)
-        return per_view.mean(axis=1)
+        error = per_view.mean(axis=1)
+        if floor_weight > 0:
+            below = np.maximum(0.0, -lowest_points(transforms[:, :n_body], cones[:n_body]))
+            error = error + floor_weight * below / FLOOR_MM
+        return error
 
     views = chamfer_views(_full_resolution(masks)) if chamfer_weight > 0 else None
     return errors
@@ -572,7 +592,8 @@ class HumanFilter:
         stick = stick_matrix if settings.object_context else None
         rendered_stick = self._rendered_stick(stick)
         return human_error_function(self.model, self.camera, observed, settings.ring_points, rendered_stick,
-                                    chamfer_weight=settings.chamfer_weight, level=level)
+                                    chamfer_weight=settings.chamfer_weight, level=level,
+                                    floor_weight=settings.floor_weight)
 
     def _layer_error_functions(self, observed, stick_matrix: np.ndarray | None, full: Callable):
         """Each annealing layer's error function (``settings.pyramid_level``; ``full`` when 0)."""
