@@ -107,7 +107,10 @@ def run_config(name: str, mode: str, init: str, capture: Path, output: Path, fra
     """The shipped config of the mode, pointed at the synthetic capture."""
     template = REPO / "configs" / MODES[mode].format(seq=name if name in PAPER else "walk_stick")
     data = read_yaml_mapping(template)
-    data.update(capture=str(capture), output=str(output), compare=False, seed=seed, init=dict(INITS[init]),
+    shipped = data.get("init") or {}
+    # the start is the suite's (truth or bootstrap); the rest of init (shape) the shipped config's
+    data.update(capture=str(capture), output=str(output), compare=False, seed=seed,
+                init={**{k: v for k, v in shipped.items() if k == "shape"}, **INITS[init]},
                 frames={"start": 0, "stop": frames})
     if name not in SCRIPTED:
         data["views"] = {**data["views"], "object": []}

@@ -95,6 +95,7 @@ from .tracking.tracker import (
 log = logging.getLogger(__name__)
 
 RUN_BASELINE = "baseline"
+SUBJECT_FROM_CAPTURE = "capture.yaml"
 STREAM_OBJECT, STREAM_HUMAN, STREAM_BASELINE, STREAM_INIT, STREAM_RECOVERY = 0, 1, 2, 3, 4
 DEFAULT_FPS = 30.0
 
@@ -154,6 +155,9 @@ class RunPlan:
     runs : tuple of str
         ``("",)`` or ``("", "baseline")``.
     init : InitialState
+    shape_views : tuple of str
+        ``init.shape.views`` resolved; () without ``init.shape`` (the model is then the capture's
+        subject throughout).
     """
 
     config: RunConfig
@@ -171,6 +175,7 @@ class RunPlan:
     fps: float
     runs: tuple[str, ...]
     init: InitialState
+    shape_views: tuple[str, ...] = ()
 
     @property
     def has_object(self) -> bool:
@@ -259,11 +264,13 @@ def plan_run(config: RunConfig, output: Path | None = None) -> RunPlan:
     if tuple(motion.names) != tuple(model.param_names):
         raise ConfigError(f"{motion_path}: the motion model's parameters are not the body model's")
     init = _initial_state(config, capture, model, frames[0], bool(object_views), human_views)
+    shape = config.init.shape
+    shape_views = () if shape is None else _bootstrap_views(shape.views, capture, human_views, "init.shape.views")
     return RunPlan(
         config=config, capture=capture, output=_output_path(config, capture, output),
         frames=frames, views=views, object_views=object_views, human_views=human_views, heldout_views=heldout,
         model=model, stick_length=stick_length, stick_radius=stick_radius, motion_std=motion.std_at(fps), fps=fps,
-        runs=(RUN_MAIN, RUN_BASELINE) if config.compare else (RUN_MAIN,), init=init,
+        runs=(RUN_MAIN, RUN_BASELINE) if config.compare else (RUN_MAIN,), init=init, shape_views=shape_views,
     )
 
 
@@ -331,6 +338,8 @@ def _plan_hand(config: RunConfig, capture: Capture, output: Path | None) -> RunP
     scale = capture.meta.subject.get("scale", 1.0)
     model = hand_model(float(scale))
     init = config.init
+    if init.shape is not None:
+        raise ConfigError("init.shape: the subject's shape is estimated for the body model, not model: hand")
     if init.joints is not None:
         raise ConfigError("init.joints: fitting 3D joints is for the body model; for model: hand give init.pose "
                           "(groundtruth or a pose file) or init.bootstrap (the ellipse initialisation)")
@@ -445,13 +454,15 @@ def _initial_state(config: RunConfig, capture: Capture, model: KinematicModel, f
     return InitialState(read_pose_file(init.pose, model), None, None, f"pose file {init.pose}")
 
 
-def _bootstrap_views(choice, capture: Capture, human_views: tuple[str, ...]) -> tuple[str, ...]:
-    """``init.bootstrap.views`` resolved: ``tracking`` the human views, ``all`` every view, or names."""
+def _bootstrap_views(choice, capture: Capture, human_views: tuple[str, ...],
+                     key: str = "init.bootstrap.views") -> tuple[str, ...]:
+    """``init.bootstrap.views`` (or ``key``) resolved: ``tracking`` the human views, ``all`` every
+    view, or names."""
     if choice == "tracking":
         return human_views
     if choice == "all":
         return capture.views
-    return _known_views(choice, capture.views, "init.bootstrap.views", capture)
+    return _known_views(choice, capture.views, key, capture)
 
 
 # --------------------------------------------------------------------------------------------
@@ -524,10 +535,12 @@ def run_plan(plan: RunPlan, *, overwrite: bool = False, resume: bool = False,
             if state is None:
                 raise ResultsFileError(f"{plan.output}: no saved filter state for frame {writer.last_frame}; "
                                        "cannot resume exactly (use --overwrite to start again)")
-            session.restore(state)
+            session.restore(state, subject=writer.subject[0])
             remaining = tuple(f for f in plan.frames if f > writer.last_frame)
         else:
             session.start()
+            if plan.config.model != "hand":
+                session.write_subject(writer)
         for frame in remaining:
             record, state, report = session.track(frame)
             writer.append(record, checkpoint=state)
@@ -552,6 +565,7 @@ class _Session:
         self.humans: dict[str, HumanFilter] = {}
         self.detectors: dict[str, LossDetector] = {}
         self.human_view_index = [plan.views.index(v) for v in plan.human_views]
+        self.subject, self.subject_source = dict(plan.capture.meta.subject), SUBJECT_FROM_CAPTURE
 
     def start(self) -> None:
         """Build the filters from the plan's initial state (a new run)."""
@@ -560,13 +574,51 @@ class _Session:
         object_pose = plan.init.object_pose
         if plan.has_object and object_pose is None:
             object_pose = self._place_stick(plan.frames[0])
+        if plan.shape_views:
+            pose = self._fit_shape(pose)
         contact = plan.init.contact
         if contact is None:
             contact = self._initial_contact(pose, object_pose)
         self._build(object_pose, pose, contact)
 
-    def restore(self, state: dict[str, np.ndarray]) -> None:
-        """Build the filters and load the particle sets saved with the last row (a resumed run)."""
+    def _fit_shape(self, pose: np.ndarray) -> np.ndarray:
+        """``init.shape``: fit the subject's dimensions and the first frames' poses to the
+        silhouettes of ``plan.shape_views`` (:func:`hoitrack_cli.init.shape.estimate_shape`); the
+        run tracks with that body from here on. Returns the first frame's refitted pose."""
+        from .init.shape import estimate_shape
+
+        plan, capture = self.plan, self.plan.capture
+        settings = plan.config.init.shape
+        frames = plan.frames[: settings.frames]
+        cameras = [capture.camera(v) for v in plan.shape_views]
+        observed = []
+        for frame in frames:
+            masks = [capture.silhouette(v, frame) for v in plan.shape_views]
+            if capture.has_object_masks:  # the stick cut out: its pose is known in the first frame only
+                masks = [m & ~capture.object_mask(v, frame) for m, v in zip(masks, plan.shape_views)]
+            observed.append([ObservedMask.from_mask(m) for m in masks])
+        rng = np.random.default_rng([plan.config.seed, frames[0], STREAM_INIT, 2])
+        subject, poses, report = estimate_shape(capture.meta.subject, cameras, observed, pose, rng, settings.rounds,
+                                                frames=frames, floor=settings.floor, lengths=settings.lengths)
+        log.info("init.shape: %s", report)
+        self.plan = dataclasses.replace(plan, model=body_model(subject))
+        self.subject = subject
+        self.subject_source = (f"init.shape: fitted on frames {frames[0]}-{frames[-1]} of views "
+                               f"{', '.join(plan.shape_views)} from capture.yaml's subject")
+        return poses[0]
+
+    def write_subject(self, writer: ResultsWriter) -> None:
+        """``/subject``: the dimensions the run tracks with, and where they came from."""
+        model = self.plan.model
+        writer.write_subject(self.subject, model.segment_names, model.lengths, model.cones[:, 2:4],
+                             self.subject_source)
+
+    def restore(self, state: dict[str, np.ndarray], subject: dict | None = None) -> None:
+        """Build the filters and load the particle sets saved with the last row (a resumed run);
+        ``subject`` is the file's ``/subject`` (None in a file from before it: the capture's)."""
+        if subject is not None:
+            self.plan = dataclasses.replace(self.plan, model=body_model(subject))
+            self.subject = subject
         plan = self.plan
         self._build(np.zeros(6) if plan.has_object else None, np.zeros(plan.model.n_params), np.full(2, np.nan))
         try:
@@ -608,7 +660,7 @@ class _Session:
                 chamfer_weight=cfg.human.chamfer_weight, refine_steps=cfg.human.refine.steps,
                 pyramid_level=cfg.human.pyramid_level, pyramid_fine_layers=cfg.human.pyramid_fine_layers,
                 predict=cfg.human.predict, predict_damping=cfg.human.predict_damping,
-                predict_widen=cfg.human.predict_widen,
+                predict_widen=cfg.human.predict_widen, floor_weight=cfg.human.floor_weight,
             )
             self.humans[run] = HumanFilter(plan.model, self.human_cameras, pose, contact, plan.motion_std,
                                            plan.stick_length, plan.stick_radius, settings)
@@ -802,7 +854,7 @@ class _HandSession:
                 raise CaptureError(f"{plan.capture.root}: view {self.view}, frame {plan.frames[0]}: {exc}") from None
         self.filter = HandFilter(plan.model, plan.capture.camera(self.view), pose, self._settings())
 
-    def restore(self, state: dict[str, np.ndarray]) -> None:
+    def restore(self, state: dict[str, np.ndarray], subject: dict | None = None) -> None:  # noqa: ARG002 - no /subject for a hand
         from .tracking.hand_tracker import HandFilter
 
         plan = self.plan

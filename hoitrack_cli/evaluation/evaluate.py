@@ -22,7 +22,8 @@ bool arrays. The last section, "Evaluating a results file" (:func:`evaluate_resu
 Evaluating a results file
 -------------------------
 - **Eq. 7 recomputed.** The stored poses are rendered again with the tracker's own body model
-  (``body_model(capture.meta.subject)``) and stick (``capture.yaml``'s dimensions, the file's
+  (the results' ``/subject``, or for a file from before it ``body_model(capture.meta.subject)``) and
+  stick (``capture.yaml``'s dimensions, the file's
   ``/object/matrix``), against the capture's silhouettes, with the same renderer as the tracker
   (:func:`view_errors`). The stored and the recomputed values must agree to round-off; the
   largest difference is reported (``max_abs_diff``) so a changed capture, model or renderer shows.
@@ -574,9 +575,10 @@ class Evaluation:
 
 
 def tracking_models(capture, results) -> tuple[KinematicModel, np.ndarray | None]:
-    """The body model and stick cones a run tracked with: ``body_model(capture.meta.subject)``
-    and the stick of ``capture.yaml`` (None when the results have no object), as
-    :func:`hoitrack_cli.pipeline.plan_run` builds them.
+    """The body model and stick cones a run tracked with: the body of the results' ``/subject``
+    (``init.shape``'s fit, or the capture's subject it was written from), else for a file from
+    before it ``body_model(capture.meta.subject)``; and the stick of ``capture.yaml`` (None when
+    the results have no object), as :func:`hoitrack_cli.pipeline.plan_run` builds them.
 
     Raises
     ------
@@ -586,7 +588,8 @@ def tracking_models(capture, results) -> tuple[KinematicModel, np.ndarray | None
     from ..models.body import body_model
     from ..models.stick import stick_model
 
-    model = body_model(capture.meta.subject)
+    subject = getattr(results, "subject", None)
+    model = body_model(capture.meta.subject if subject is None else subject)
     if tuple(model.param_names) != tuple(results.param_names):
         raise ValueError("the results' pose parameters are not the body model's")
     if results.object_matrix is None:

@@ -80,6 +80,7 @@ __all__ = [
     "RecoveryConfig",
     "ContactConfig",
     "BootstrapConfig",
+    "ShapeConfig",
     "InitConfig",
     "HandConfig",
     "ChecksConfig",
@@ -387,6 +388,10 @@ class HumanConfig:
         >= 0 (default 0: off). With a prediction, the frame's Eq. 2 std of each predicted
         parameter becomes ``sqrt(std^2 + (predict_widen x |last step|)^2)``: a fast motion is
         searched more widely, a still one keeps the learned std.
+    floor_weight : float
+        >= 0 (default 0: off, bit for bit). A particle whose body reaches below the floor (z = 0)
+        costs ``floor_weight`` more per 10 mm (:class:`hoitrack_cli.tracking.tracker.HumanSettings`):
+        a silhouette's shadow under the feet otherwise draws the legs into the floor.
     """
 
     particles: int = 100
@@ -404,9 +409,12 @@ class HumanConfig:
     predict: Literal["none", "velocity", "root_velocity"] = "none"
     predict_damping: float = 0.5
     predict_widen: float = 0.0
+    floor_weight: float = 0.0
 
     def __post_init__(self) -> None:
         _check_positive(self, "particles", "layers")
+        if not 0.0 <= self.floor_weight < float("inf"):
+            raise ValueError(f"floor_weight: must be finite and >= 0, got {self.floor_weight!r}")
         if not 0.0 <= self.predict_damping <= 1.0:
             raise ValueError(f"predict_damping: must be in [0, 1], got {self.predict_damping!r}")
         if not 0.0 <= self.predict_widen < float("inf"):
@@ -503,6 +511,51 @@ class BootstrapConfig:
 
 
 @dataclass(frozen=True)
+class ShapeConfig:
+    """The subject's shape estimated before tracking (``init.shape``; issue 16;
+    :mod:`hoitrack_cli.init.shape`).
+
+    The stature, the length of every segment group (left and right together) and the radii of
+    every rendered one are fitted, with the poses of the first ``frames`` frames, to the
+    silhouettes of ``views``, starting from the capture's ``subject`` entry (a hint). The fitted
+    dimensions are stored in ``/subject`` and the run tracks with them (``evaluate`` reads them
+    back). Absent (the default), the run tracks with the capture's subject, bit for bit as before.
+
+    Attributes
+    ----------
+    frames : int
+        The first frames fitted together (>= 1): a pose error differs from frame to frame, a
+        shape error does not.
+    rounds : int
+        Rounds of pose annealing and factor search (:mod:`hoitrack_cli.init.shape`).
+    views : 'tracking', 'all' or tuple of str
+        As ``init.bootstrap.views``: ``tracking`` (default) keeps the held-out views out of it.
+    floor : bool
+        The subject touches the floor (z = 0) in the fitted frames (standing, walking, lying):
+        the body's lowest point is held there softly. Without it the legs grow into the shadow
+        real silhouettes carry under the feet. False for a capture that starts mid-jump.
+    lengths : bool
+        Fit the stature and the segment lengths as well as the radii. Off by default: on the
+        synthetic captures (406 x 306, medium noise) the fitted lengths made tracking worse
+        (walk, 8 views: 24.9 -> 25.8 mm from the true pose, 26.4 -> 33.9 from the bootstrap),
+        the radii alone did not (README: Many views, the subject's shape).
+    """
+
+    frames: int = 3
+    rounds: int = 3
+    views: Literal["tracking", "all"] | tuple[str, ...] = "tracking"
+    floor: bool = True
+    lengths: bool = False
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "frames", "rounds")
+        if not isinstance(self.views, str):
+            if not self.views:
+                raise ValueError("views: needs at least one view (or tracking, all)")
+            _check_unique("views", self.views)
+
+
+@dataclass(frozen=True)
 class InitConfig:
     """How the first frame is initialised: exactly one of the three.
 
@@ -524,6 +577,9 @@ class InitConfig:
         Override the keypoint file's units (``auto``: TRC's header, mm for Anipose, m for EasyMocap).
     joints_person : int or None
         EasyMocap's person id (default: the first person of the first file).
+    shape : ShapeConfig or None
+        Estimate the subject's shape after the first pose is found, whichever of the three found
+        it (None: the capture's subject).
     """
 
     pose: Literal["groundtruth"] | Path | None = None
@@ -533,6 +589,7 @@ class InitConfig:
     joints_up: Literal["auto", "y", "z"] = "auto"
     joints_units: Literal["auto", "mm", "cm", "m"] = "auto"
     joints_person: int | None = None
+    shape: ShapeConfig | None = None
 
     def __post_init__(self) -> None:
         given = [name for name in ("pose", "bootstrap", "joints") if getattr(self, name) is not None]

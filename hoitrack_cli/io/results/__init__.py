@@ -24,6 +24,10 @@ The dataset names below are the contract that scripts and other tools rely on (D
     /eval/error             (F,)        Eq. 7: mean 1 - IoU over the held-out views; attrs: views
     /eval/error_per_view    (F, V)      1 - IoU per view, all V views; attrs: views
     /baseline/human/..., /baseline/eval/...   the same, for the run without object context
+    /subject/lengths        (J,)        the body's segment lengths the run tracked with, mm; the
+    /subject/radii          (J, 2)      cone radii (NaN: not rendered); attrs of /subject:
+                                        segment_names, source (capture.yaml or the init.shape
+                                        fit), subject (YAML that rebuilds the model); body40 runs
     /checkpoint/slot0, slot1   the filters' particle sets after the last frames, for --resume
                                (attrs: frame); internal, not part of the results
 

@@ -48,6 +48,7 @@ from .schema import (
     SCHEMA_VERSION,
     UNITS,
     _create_file,
+    _plain,
     _write_attrs,
     _write_dataset,
 )
@@ -87,6 +88,13 @@ ROOT_RUN_LABELS = "run_labels"
 ROOT_INIT_VIEWS = "init_views"
 ROOT_COMPLETE = "complete"
 ROOT_FRAMES_WRITTEN = "frames_written"
+
+SUBJECT = "subject"
+"""Group of the body's dimensions the run tracked with (issue 16): datasets ``lengths`` (J,) and
+``radii`` (J, 2) in mm (NaN: a segment not rendered), attributes ``segment_names``, ``source``
+(``capture.yaml`` or how it was estimated) and ``subject`` (YAML of the mapping that rebuilds the
+model: ``body_model(yaml.safe_load(...))``). A file written before it has none: its model is the
+capture's subject."""
 
 CHECKPOINT = "checkpoint"
 """Group of the filters' last particle sets (``/checkpoint/slot0``, ``/checkpoint/slot1``), for
@@ -894,6 +902,45 @@ class ResultsWriter:
             return None
         return {name: np.asarray(group[name]) for name in group if isinstance(group[name], h5py.Dataset)}
 
+    @property
+    def subject(self) -> tuple[dict | None, str | None]:
+        """The file's ``/subject`` mapping and source ((None, None) when it has none)."""
+        if self._file is None:
+            raise ResultsFileError(f"{self.path}: the writer is closed")
+        return read_subject(self._file, self.path)
+
+    def write_subject(self, subject: Mapping[str, Any], segment_names: Sequence[str], lengths: np.ndarray,
+                      radii: np.ndarray, source: str) -> None:
+        """Write (or replace) ``/subject`` (:data:`SUBJECT`): the body dimensions the run tracks with.
+
+        Parameters
+        ----------
+        subject : mapping
+            ``scale``, ``lengths``, ``radii`` as :func:`hoitrack_cli.models.body.body_model` takes them.
+        segment_names : sequence of J str
+        lengths : ndarray of shape (J,)
+            The built model's segment lengths, mm.
+        radii : ndarray of shape (J, 2)
+            Its cone radii, mm (NaN where not rendered).
+        source : str
+            Where the dimensions came from.
+        """
+        if self._file is None:
+            raise ResultsFileError(f"{self.path}: the writer is closed")
+        lengths = np.asarray(lengths, dtype=np.float64)
+        radii = np.asarray(radii, dtype=np.float64)
+        names = _check_unique_names("segment_names", segment_names, len(lengths))
+        if radii.shape != (len(names), 2):
+            raise ValueError(f"radii: expected shape ({len(names)}, 2), got {radii.shape}")
+        if SUBJECT in self._file:
+            del self._file[SUBJECT]
+        group = self._file.create_group(SUBJECT)
+        group.create_dataset("lengths", data=lengths, track_times=False).attrs["units"] = "mm"
+        group.create_dataset("radii", data=radii, track_times=False).attrs["units"] = "mm"
+        _write_attrs(group, {"segment_names": list(names), "source": str(source),
+                             "subject": yaml.safe_dump(_plain(dict(subject)), sort_keys=True)})
+        self._file.flush()
+
     def _rows(self, record: FrameRecord) -> dict[str, Any]:
         """Every dataset's row for ``record``, validated, in creation order."""
         if not isinstance(record, FrameRecord):
@@ -1062,6 +1109,11 @@ class Results:
     init_views : tuple of str, or None
         The views the first pose was searched on (() = read, not searched); None for a file
         from before the ``init_views`` attribute.
+    subject : dict or None
+        ``/subject``'s mapping (``body_model``'s form): the body dimensions the run tracked with;
+        None for a file from before it (the capture's subject then).
+    subject_source : str or None
+        Where they came from (``capture.yaml``, or the shape fit's frames and views).
     """
 
     path: Path
@@ -1084,6 +1136,8 @@ class Results:
     attrs: dict[str, Any] = field(default_factory=dict)
     run_labels: Mapping[str, str] = field(default_factory=lambda: types.MappingProxyType(dict(LEGACY_RUN_LABELS)))
     init_views: tuple[str, ...] | None = None
+    subject: dict | None = None
+    subject_source: str | None = None
 
     @property
     def n_frames(self) -> int:
@@ -1275,6 +1329,7 @@ def read_results(path: str | Path, *, allow_incomplete: bool = False) -> Results
         schema_version = int(f.attrs[ROOT_SCHEMA_VERSION])
         attrs = {key: _plain_attr(f.attrs[key]) for key in sorted(f.attrs)}
         init_views = _read_root_names(f, path, ROOT_INIT_VIEWS, allow_empty=True) if ROOT_INIT_VIEWS in f.attrs else None
+        subject, subject_source = read_subject(f, path)
     runs = {
         run: RunResults(
             name=run,
@@ -1314,4 +1369,22 @@ def read_results(path: str | Path, *, allow_incomplete: bool = False) -> Results
         attrs=attrs,
         run_labels=types.MappingProxyType(dict(zip(layout.runs, layout.run_labels))),
         init_views=init_views,
+        subject=subject,
+        subject_source=subject_source,
     )
+
+
+def read_subject(f: h5py.File, path: Path) -> tuple[dict | None, str | None]:
+    """``/subject``'s mapping and source from an open results file; (None, None) in a file from
+    before it (:data:`SUBJECT`)."""
+    group = f.get(SUBJECT)
+    if group is None:
+        return None, None
+    try:
+        subject = yaml.safe_load(str(_plain_attr(group.attrs["subject"])))
+        source = str(_plain_attr(group.attrs.get("source", "")))
+    except (KeyError, yaml.YAMLError) as exc:
+        raise ResultsFileError(f"{path}: /{SUBJECT}: unreadable 'subject' attribute ({exc})") from None
+    if not isinstance(subject, dict):
+        raise ResultsFileError(f"{path}: /{SUBJECT}: the 'subject' attribute is not a mapping")
+    return subject, source
