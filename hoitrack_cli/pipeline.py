@@ -685,7 +685,7 @@ class _Session:
         try:
             pose, report = bootstrap_pose(plan.model, cameras, silhouettes, rng, settings.particles,
                                           settings.layers, object_masks=objects,
-                                          bounds=default_hull_bounds(self.cameras))
+                                          bounds=default_hull_bounds(self.cameras), restarts=settings.restarts)
         except ValueError as exc:
             raise CaptureError(f"{capture.root}: frame {frame}: bootstrap: {exc}") from None
         log.info("bootstrap of frame %d: %s", frame, report)

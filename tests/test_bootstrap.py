@@ -168,3 +168,38 @@ def test_one_view_searches_in_the_rigs_box_and_reports_its_view():
     lower, upper = default_hull_bounds(cameras)
     assert np.all(report.hull_centre >= lower) and np.all(report.hull_centre <= upper)
     assert np.all((pose >= model.limits[:, 0]) & (pose <= model.limits[:, 1]))
+
+
+def test_restarts_search_each_heading_again_and_keep_the_best(monkeypatch):
+    # Each full search is replaced by one whose error is the call's number counted down, so a
+    # later try is the better one: restarts=3 must keep the third try of each heading, make
+    # three times the full searches, and restarts=1 the first.
+    import hoitrack_cli.init.bootstrap as bootstrap_module
+
+    model = body_model()
+    cameras = list(ring_rig(4, (64, 48)))
+    masks = _box_masks(cameras, np.array([-200.0, -150.0, 0.0]), np.array([200.0, 150.0, 1700.0]))
+    calls = []
+
+    def fake_stages(model, error_fn, particles, weights, stages, layers, rng, std_factor=1.0):
+        calls.append(len(calls))
+        pose = particles[0].copy()
+        pose[model.param_names.index("l_elbow_flex")] = 0.1 * len(calls)  # which try this was
+        result = type("Result", (), {"estimate": pose, "particles": pose[None], "errors": np.zeros(1)})()
+        return result, 1
+
+    def fake_best(result, error_fn, limits):
+        return result.estimate, 10.0 - result.estimate[model.param_names.index("l_elbow_flex")]
+
+    monkeypatch.setattr(bootstrap_module, "anneal_stages", fake_stages)
+    monkeypatch.setattr(bootstrap_module, "best_of_set", fake_best)
+    kept = {}
+    for restarts in (1, 3):
+        calls.clear()
+        pose, report = bootstrap_pose(model, cameras, masks, np.random.default_rng(0), particles=8, layers=1,
+                                      n_headings=0, restarts=restarts)
+        assert len(calls) == 2 * restarts  # two headings (the best and its partner), each searched anew
+        kept[restarts] = pose[model.param_names.index("l_elbow_flex")]
+    assert kept[1] == pytest.approx(0.2) and kept[3] == pytest.approx(0.6)  # the last try of the last heading
+    with pytest.raises(ValueError, match="restarts"):
+        bootstrap_pose(model, cameras, masks, np.random.default_rng(0), restarts=0)

@@ -262,6 +262,7 @@ def bootstrap_pose(
     ring_points: int = DEFAULT_RING_POINTS,
     stages: Sequence[tuple[Sequence[str] | None, float]] = STAGES,
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    restarts: int = 1,
 ) -> tuple[np.ndarray, BootstrapReport]:
     """Search the first frame's body pose on the given views from a standing pose at the hull centre.
 
@@ -293,6 +294,11 @@ def bootstrap_pose(
     bounds : (lower (3,), upper (3,)), optional
         The hull's carving box, mm; default :func:`default_hull_bounds` of ``cameras`` (which
         is degenerate for one camera: give the rig's box then).
+    restarts : int
+        Independent full searches of each kept heading (>= 1), the best kept. The right heading
+        and its 180-degree partner end a few hundredths of ``1 - IoU`` apart, about as far as
+        one search's luck: with 1 the partner wins now and then (walk, 8 views, 1 run in 3 of
+        the motion suite: 406 mm at frame 0).
 
     Returns
     -------
@@ -312,7 +318,7 @@ def bootstrap_pose(
     if len(silhouettes) != len(cameras):
         raise ValueError(f"silhouettes: expected {len(cameras)} (one per camera), got {len(silhouettes)}")
     for name, value, low in (("particles", particles, 2), ("layers", layers, 1), ("keep_headings", keep_headings, 1),
-                             ("n_headings", n_headings, 0)):
+                             ("n_headings", n_headings, 0), ("restarts", restarts, 1)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
             raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
     body_masks = silhouettes
@@ -363,10 +369,13 @@ def bootstrap_pose(
 
     candidates = []
     for heading, start_pose in starts:
-        result, n = anneal_stages(model, error_fn, np.repeat(start_pose[None], particles, axis=0), None, stages,
-                                  layers, rng)
-        evaluations += n
-        pose, pose_error = best_of_set(result, error_fn, limits)
+        tries = []
+        for _ in range(restarts):  # independent searches from the same start: the best is kept
+            result, n = anneal_stages(model, error_fn, np.repeat(start_pose[None], particles, axis=0), None,
+                                      stages, layers, rng)
+            evaluations += n
+            tries.append(best_of_set(result, error_fn, limits))
+        pose, pose_error = min(tries, key=lambda t: t[1])
         candidates.append((pose_error, heading, pose))
     error, heading, pose = min(candidates, key=lambda c: c[0])
     yaw = model.root_rotation[0]
@@ -384,6 +393,7 @@ def bootstrap_pose(
         seconds=time.perf_counter() - start,
         settings={"particles": particles, "layers": layers, "n_headings": n_headings,
                   "keep_headings": keep_headings, "heading_particles": n_heading, "voxel_mm": voxel_mm,
+                  "restarts": restarts,
                   "views": [c.name for c in cameras]},
     )
     return pose, report

@@ -70,8 +70,9 @@ RADIUS_SIGMA = 0.15
 STATURE_SIGMA = 0.03
 """Prior std of the stature factor around the capture's hint."""
 PRIOR_WEIGHT = 0.002
-"""A factor one sigma from 1 adds this to the mean ``1 - IoU`` (about what a limb's outline one
-pixel off costs in one view at 400 x 300)."""
+"""A factor one sigma from 1 adds this to the mean ``1 - IoU``: small against what the shape is worth
+(walk's first 3 frames on 8 views at their true pose: 0.223 with the default body, 0.171 with the
+true one), large enough to hold a factor no silhouette pixel depends on."""
 FACTOR_BOUNDS = {"stature": (0.85, 1.15), "length": (0.75, 1.3), "radius": (0.6, 1.6)}
 """Hard bounds of the factors (far outside any adult body)."""
 FLOOR_WEIGHT = 0.002

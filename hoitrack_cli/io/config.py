@@ -496,14 +496,19 @@ class BootstrapConfig:
         The views whose silhouettes the search sees: ``tracking`` (default) the human's
         tracking views, so that Eq. 7 on the held-out views stays held out from frame 0;
         ``all`` every view of the capture (the held-out ones shape the first pose); or names.
+    restarts : int
+        Independent full searches of each kept heading, the best kept (1: the search before
+        issue 16's suite, which on 8 views put walk seed 1 backwards, 406 mm; 2 doubles the
+        search's time and found it, 57 mm).
     """
 
     particles: int = 500
     layers: int = 10
     views: Literal["tracking", "all"] | tuple[str, ...] = "tracking"
+    restarts: int = 2
 
     def __post_init__(self) -> None:
-        _check_positive(self, "particles", "layers")
+        _check_positive(self, "particles", "layers", "restarts")
         if not isinstance(self.views, str):
             if not self.views:
                 raise ValueError("views: needs at least one view (or tracking, all)")
