@@ -8,9 +8,11 @@ shipped configs of each mode (the public pipeline: ``plan_run`` / ``run_plan``):
 - ``4``: ``configs/<seq>_rig4.yaml`` (cam0, cam2, cam4, cam6; the other four held out);
 - ``1``: ``configs/<seq>.yaml`` (the paper's one view, cam0).
 
-``--frames`` frames are tracked (a clip that is shorter and does not loop: all of it; ``pick_up``
-is made with at least 40 frames, its phases compressed to fit, and tracked whole; ``grasp`` and
-``stick_trick`` are made with at least 31). ``<seq>`` is the sequence itself for the paper's three and ``walk_stick`` for the others (the
+``--frames`` frames are tracked (a clip that is shorter and does not loop: all of it; ``grasp``
+and ``stick_trick`` are made with at least 31). ``pick_up`` is made with ``--pick-up-frames``
+frames (default 120, ``hoitrack synth pick_up``'s default: the squat takes 16 frames, about half
+a second at 30 fps) and tracked whole; fewer compress its phases (at 40 frames the squat takes 5
+frames, a sixth of a second: faster than a person squats, and no mode followed it). ``<seq>`` is the sequence itself for the paper's three and ``walk_stick`` for the others (the
 clips have no stick: ``views.object: []``). Every run gets ``compare: false``, ``init`` from the
 ground truth (``gt``) or ``init: {bootstrap: {}}`` (``bootstrap``), ``frames.stop``, ``seed`` and
 any ``--set`` overrides. Each is evaluated with :func:`hoitrack_cli.evaluation.evaluate.load_evaluation`.
@@ -56,6 +58,7 @@ from hoitrack_cli.evaluation.evaluate import JOINT_GROUPS, format_table, load_ev
 from hoitrack_cli.io.config import RunConfig, apply_overrides, config_from_dict, read_yaml_mapping  # noqa: E402
 from hoitrack_cli.pipeline import plan_run, run_plan  # noqa: E402
 from hoitrack_cli.synth.masks import noise_from_level  # noqa: E402
+from hoitrack_cli.synth.motion import PICK_UP_DEFAULT_FRAMES, PICK_UP_MIN_FRAMES  # noqa: E402
 from hoitrack_cli.synth.scenarios import make_sequence, synthetic_rig  # noqa: E402
 from hoitrack_cli.synth.writer import write_synthetic_capture  # noqa: E402
 
@@ -75,17 +78,18 @@ DEFAULT_CLIPS = ("walk", "run", "jump", "dance_a", "punch", "kick", "spin", "get
 MODES = {"8": "{seq}_rig.yaml", "4": "{seq}_rig4.yaml", "1": "{seq}.yaml"}
 INITS = {"gt": {"pose": "groundtruth"}, "bootstrap": {"bootstrap": {}}}
 LOST_MM = 150.0
-QUICK = {"clips": ["walk", "pick_up"], "frames": 10, "seeds": [0], "modes": ["8", "4", "1"], "inits": ["gt"]}
+QUICK = {"clips": ["walk", "pick_up"], "frames": 10, "pick_up_frames": PICK_UP_MIN_FRAMES, "seeds": [0],
+         "modes": ["8", "4", "1"], "inits": ["gt"]}
 
 
-def synthesise(name: str, seed: int, frames: int, root: Path) -> Path:
+def synthesise(name: str, seed: int, frames: int, root: Path, pick_up_frames: int = PICK_UP_DEFAULT_FRAMES) -> Path:
     """Write the capture of one sequence and seed under ``root``; returns its folder."""
-    folder = root / f"{name}_seed{seed}"
+    folder = root / (f"pick_up{pick_up_frames}_seed{seed}" if name == "pick_up" else f"{name}_seed{seed}")
     if (folder / "groundtruth.h5").is_file():
         return folder
     if name in SCRIPTED:
-        minimum = {"grasp": 31, "stick_trick": 31, "pick_up": 40}.get(name, 2)
-        n = max(frames, minimum) if name != "walk_stick" else max(frames, 2)
+        minimum = {"grasp": 31, "stick_trick": 31}.get(name, 2)
+        n = pick_up_frames if name == "pick_up" else max(frames, minimum)
         sequence = make_sequence(name, frames=n, seed=seed, mocap=MOCAP / CLIPS["walk"])
         command = f"hoitrack synth {name} -o {folder.name} --seed {seed} --frames {n}"
     else:
@@ -123,7 +127,7 @@ def track_one(name: str, mode: str, init: str, capture: Path, out_dir: Path, fra
     """Track and evaluate one run; returns its figures (JSON-ready)."""
     output = out_dir / f"{name}_seed{seed}_{mode}v_{init}.h5"
     length = len(list((capture / "cam0" / "silhouette").glob("*.png")))
-    # A short clip: all of it; pick_up: all of it too (its phases span its frames, >= 40).
+    # A short clip: all of it; pick_up: all of it too (its phases span its frames).
     frames = length if name == "pick_up" else min(frames, length)
     plan = plan_run(run_config(name, mode, init, capture, output, frames, seed, overrides))
     started = time.perf_counter()
@@ -233,6 +237,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--inits", nargs="+", choices=list(INITS), default=None, help="gt bootstrap (default both)")
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="default 0 1 2")
     parser.add_argument("--frames", type=int, default=None, help="frames tracked per run (default 30)")
+    parser.add_argument("--pick-up-frames", type=int, default=None,
+                        help=f"frames of pick_up, tracked whole (default {PICK_UP_DEFAULT_FRAMES}; at least "
+                             f"{PICK_UP_MIN_FRAMES})")
     parser.add_argument("--quick", action="store_true", help=f"preset: {QUICK} (explicit options win)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="config override for every run (as hoitrack track --set), repeatable")
@@ -243,13 +250,16 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--resume", action="store_true", help="keep the runs already in OUT.json (from a suite "
                         "that was interrupted, with the same options) and run only the others")
     args = parser.parse_args(argv)
-    preset = QUICK if args.quick else {"clips": list(DEFAULT_CLIPS), "frames": 30, "seeds": [0, 1, 2],
+    preset = QUICK if args.quick else {"clips": list(DEFAULT_CLIPS), "frames": 30,
+                                       "pick_up_frames": PICK_UP_DEFAULT_FRAMES, "seeds": [0, 1, 2],
                                        "modes": list(MODES), "inits": list(INITS)}
     for key, value in preset.items():
         if getattr(args, key) is None:
             setattr(args, key, value)
     if args.frames < 2:
         parser.error("--frames must be at least 2")
+    if args.pick_up_frames < PICK_UP_MIN_FRAMES:
+        parser.error(f"--pick-up-frames must be at least {PICK_UP_MIN_FRAMES}")
     missing = [c for c in args.clips if c in CLIPS and not (MOCAP / CLIPS[c]).is_file()]
     if missing or (any(c in SCRIPTED for c in args.clips) and not (MOCAP / CLIPS["walk"]).is_file()):
         parser.error(f"mocap clips not found in {MOCAP}: {', '.join(missing) or CLIPS['walk']}")
@@ -277,7 +287,7 @@ def run_suite(args: argparse.Namespace, work: Path) -> list[dict]:
             todo = [(m, i) for m in args.modes for i in args.inits if (name, seed, m, i) not in done]
             if not todo:
                 continue
-            capture = synthesise(name, seed, args.frames, work / "captures")
+            capture = synthesise(name, seed, args.frames, work / "captures", args.pick_up_frames)
             for mode, init in todo:
                 row = track_one(name, mode, init, capture, work / "runs", args.frames, seed, args.overrides)
                 rows.append(row)

@@ -43,3 +43,12 @@ def test_motion_suite_tracks_a_clip_and_writes_its_figures(tmp_path: Path) -> No
     # One table, a row per sequence x mode x init and the ALL medians.
     lines = [line for line in result.stdout.splitlines() if line.startswith(("kick", "ALL"))]
     assert len(lines) == 4 and lines[0].split()[:3] == ["kick", "8", "gt"]
+    # --resume keeps the finished runs (written after each one) and runs none of them again.
+    again = subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / "motion_suite.py"), "--clips", "kick", "--frames", "3",
+         "--modes", "8", "1", "--inits", "gt", "--seeds", "0", "--set", "human.particles=12", "--set",
+         "human.layers=2", "--out", str(out), "--resume"],
+        capture_output=True, text=True, timeout=600, check=True, cwd=tmp_path,
+    )
+    assert "views gt: mean" not in again.stderr  # no run was made
+    assert json.loads(out.with_suffix(".json").read_text()) == rows
