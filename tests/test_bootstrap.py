@@ -203,3 +203,43 @@ def test_restarts_search_each_heading_again_and_keep_the_best(monkeypatch):
     assert kept[1] == pytest.approx(0.2) and kept[3] == pytest.approx(0.6)  # the last try of the last heading
     with pytest.raises(ValueError, match="restarts"):
         bootstrap_pose(model, cameras, masks, np.random.default_rng(0), restarts=0)
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("face_deg", [-90.0, 90.0])
+def test_bootstrap_finds_a_subject_lying_on_the_floor(face_deg):
+    # A subject lying on the floor at frame 0 (face up at -90, face down at +90; a knee and an
+    # elbow bent), rendered in grasp's 8 cameras: the standing starts cannot reach it (715-875 mm
+    # on getup_faceup's first frame before the lying starts existed); the lying starts must.
+    from hoitrack_cli.init.bootstrap import is_lying
+    from hoitrack_cli.models.body import lowest_points, standing_pose
+
+    capture = Capture.open(SAMPLE / "grasp")
+    model = body_model(capture.meta.subject)
+    pose_true = standing_pose(model, (100.0, -50.0), 0.6)
+    pose_true[model.root_rotation[1]] = np.deg2rad(face_deg)
+    for name, degrees in (("l_knee_flex", 60.0), ("l_hip_flex", 40.0), ("r_elbow_flex", 70.0)):
+        pose_true[model.param_names.index(name)] = np.deg2rad(degrees)
+    transforms = forward_kinematics(model, pose_true[None])[:, model.rendered]
+    pose_true[model.root_translation[2]] -= lowest_points(transforms, model.cones[model.rendered])[0]
+    cameras = [capture.camera(v) for v in capture.views]
+    transforms = np.ascontiguousarray(forward_kinematics(model, pose_true[None])[:, model.rendered])
+    silhouettes = [render_masks(c, transforms, model.cones[model.rendered])[0] for c in cameras]
+    hull = visual_hull(cameras, silhouettes, 30.0, tolerance=1, bounds=default_hull_bounds(cameras))
+    assert is_lying(model, hull)
+    pose, report = bootstrap_pose(model, cameras, silhouettes, np.random.default_rng(0), particles=200)
+    truth_joints = joint_positions(model, forward_kinematics(model, pose_true[None]))[0, : model.n_segments]
+    # The first-frame bound; a standing start, or lying face the wrong way, is 300+ mm off.
+    assert _joint_error(model, pose, truth_joints) < TARGET_MM
+    assert len(report.candidate_errors) == 4  # every lying start searched in full
+
+
+def test_a_standing_subject_is_not_taken_for_lying():
+    from hoitrack_cli.init.bootstrap import is_lying
+
+    capture = Capture.open(SAMPLE / "grasp")
+    model = body_model(capture.meta.subject)
+    cameras = [capture.camera(v) for v in capture.views]
+    hull = visual_hull(cameras, [capture.silhouette(v, 0) for v in capture.views], 30.0, tolerance=1,
+                       bounds=default_hull_bounds(cameras))
+    assert not is_lying(model, hull)

@@ -21,6 +21,9 @@ search then relies on the one view as the tracker does.
    the error of the human tracker on a list of views -- the mean over views of ``1 - IoU`` of
    the body's silhouette (:func:`hoitrack_cli.tracking.tracker.human_error_function`) -- in stages:
 
+   - **lying**: a hull lower than :data:`LYING_TOP_FRACTION` of the standing body is a subject on
+     the floor; four lying starts (:func:`lying_starts`: along the hull, head either way, face up
+     or down) replace the standing headings below, and all four go through the full search;
    - **heading**: the hull's upper body (the voxels between :data:`CHEST_BAND` of its height)
      gives the shoulder line as its principal horizontal axis, up to 180 degrees; the two facing
      directions perpendicular to it, plus ``n_headings`` evenly around the circle, are each
@@ -65,8 +68,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.camera import Camera
-from ..models.body import standing_pose
-from ..models.kinematic import KinematicModel
+from ..models.body import lowest_points, standing_pose
+from ..models.kinematic import KinematicModel, forward_kinematics, joint_positions
 from ..render.hull import VisualHull, visual_hull
 from ..render.spans import DEFAULT_RING_POINTS, ObservedMask
 from ..tracking.apf import AnnealingSchedule, anneal
@@ -112,6 +115,42 @@ is not drowned by a bad one for the other. The second pass at half the std and t
 passes over everything refine what one survival-rate annealing stops short of (on grasp's pose
 turned 180 degrees, clean silhouettes, the first pass alone left the right heading at 0.225 and
 its flip at 0.209; with the second pass 0.167 against 0.201)."""
+
+
+LYING_TOP_FRACTION = 0.4
+"""A hull whose top is below this fraction of the standing body's height is a subject on the floor
+(lying: getup_faceup's first frame carves a hull 0.5 m high, a standing one 1.7 m, a squat 1.0 m):
+the search then also starts from lying poses (:func:`lying_starts`)."""
+
+
+def lying_starts(model: KinematicModel, hull: VisualHull) -> list[tuple[float, np.ndarray]]:
+    """Four lying start poses on a low hull: along its principal horizontal axis, head either way,
+    face up and face down, the root at the hull's centre and the lowest point on the floor.
+
+    Returns
+    -------
+    list of (heading, pose (D,))
+    """
+    xy = hull.points[:, :2] - hull.points[:, :2].mean(axis=0)
+    _, vectors = np.linalg.eigh(xy.T @ xy)
+    along = float(np.arctan2(vectors[1, -1], vectors[0, -1]))
+    pitch, root_z = model.root_rotation[1], model.root_translation[2]
+    starts = []
+    for heading in (along, along + np.pi):
+        for face in (-np.pi / 2, np.pi / 2):  # pitch -90: the body's z to -x of the heading, front up
+            pose = standing_pose(model, hull.centre[:2], heading)
+            pose[pitch], pose[root_z] = face, 0.0
+            transforms = forward_kinematics(model, pose[None])[:, model.rendered]
+            pose[root_z] = -lowest_points(transforms, model.cones[model.rendered])[0]  # on the floor
+            starts.append((float((heading + np.pi) % (2 * np.pi) - np.pi), pose))
+    return starts
+
+
+def is_lying(model: KinematicModel, hull: VisualHull) -> bool:
+    """Whether the hull's top is below :data:`LYING_TOP_FRACTION` of the standing body's height."""
+    stand = standing_pose(model)
+    top = joint_positions(model, forward_kinematics(model, stand[None]))[0, :, 2].max()
+    return bool(hull.upper[2] < LYING_TOP_FRACTION * top)
 
 
 def shoulder_axis_heading(hull: VisualHull) -> float:
@@ -351,9 +390,15 @@ def bootstrap_pose(
     headings = [float((h + np.pi) % (2 * np.pi) - np.pi) for h in headings]
     n_heading = max(20, particles // 4) if heading_particles is None else int(heading_particles)
     trunk_std = search_std(model, _TRUNK_GROUPS)
+    lying = is_lying(model, hull)
+    if lying:  # a subject on the floor: the lying starts instead of the standing headings
+        hypotheses = lying_starts(model, hull)
+        headings = [h for h, _ in hypotheses]
+    else:
+        hypotheses = [(h, standing_pose(model, hull.centre[:2], h)) for h in headings]
     heading_results = []
-    for heading in headings:
-        start_pose = np.clip(standing_pose(model, hull.centre[:2], heading), limits[:, 0], limits[:, 1])
+    for heading, hypothesis in hypotheses:
+        start_pose = np.clip(hypothesis, limits[:, 0], limits[:, 1])
         result = run(np.repeat(start_pose[None], n_heading, axis=0), None, trunk_std, max(3, layers // 2))
         heading_results.append((float(result.errors.min()), heading, start_pose))
     heading_errors = tuple(e for e, _, _ in heading_results)
@@ -366,6 +411,8 @@ def bootstrap_pose(
         flipped = start_pose.copy()
         flipped[model.root_rotation[0]] = heading + np.pi
         starts += [(heading, start_pose), (float(heading + np.pi), flipped)]
+    if lying:  # face up against face down is as hard for the trunk stage as front against back
+        starts = [(heading, start_pose) for _, heading, start_pose in heading_results]
 
     candidates = []
     for heading, start_pose in starts:
@@ -399,4 +446,5 @@ def bootstrap_pose(
     return pose, report
 
 
-__all__ = ["BootstrapReport", "SEARCH_STD", "anneal_stages", "best_of_set", "bootstrap_pose", "search_std", "shoulder_axis_heading"]
+__all__ = ["BootstrapReport", "SEARCH_STD", "anneal_stages", "best_of_set", "bootstrap_pose", "is_lying", "lying_starts",
+           "search_std", "shoulder_axis_heading"]
