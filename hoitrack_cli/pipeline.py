@@ -575,31 +575,34 @@ class _Session:
         if plan.has_object and object_pose is None:
             object_pose = self._place_stick(plan.frames[0])
         if plan.shape_views:
-            pose = self._fit_shape(pose)
+            pose = self._fit_shape(pose, object_pose)
         contact = plan.init.contact
         if contact is None:
             contact = self._initial_contact(pose, object_pose)
         self._build(object_pose, pose, contact)
 
-    def _fit_shape(self, pose: np.ndarray) -> np.ndarray:
+    def _fit_shape(self, pose: np.ndarray, object_pose: np.ndarray | None) -> np.ndarray:
         """``init.shape``: fit the subject's dimensions and the first frames' poses to the
         silhouettes of ``plan.shape_views`` (:func:`hoitrack_cli.init.shape.estimate_shape`); the
-        run tracks with that body from here on. Returns the first frame's refitted pose."""
+        run tracks with that body from here on. Returns the first frame's refitted pose.
+
+        With an object, the first frame only, with the stick rendered at its first pose (as the
+        tracker renders it): the stick's later poses are not known yet, and cutting its masks out
+        of the silhouettes instead cuts a band out of the trunk and arms behind it."""
         from .init.shape import estimate_shape
 
         plan, capture = self.plan, self.plan.capture
         settings = plan.config.init.shape
-        frames = plan.frames[: settings.frames]
+        frames = plan.frames[:1] if plan.has_object else plan.frames[: settings.frames]
         cameras = [capture.camera(v) for v in plan.shape_views]
-        observed = []
-        for frame in frames:
-            masks = [capture.silhouette(v, frame) for v in plan.shape_views]
-            if capture.has_object_masks:  # the stick cut out: its pose is known in the first frame only
-                masks = [m & ~capture.object_mask(v, frame) for m, v in zip(masks, plan.shape_views)]
-            observed.append([ObservedMask.from_mask(m) for m in masks])
+        observed = [[ObservedMask.from_mask(capture.silhouette(v, f)) for v in plan.shape_views] for f in frames]
+        stick = None
+        if plan.has_object and self.stick_cones is not None:
+            stick = (stick_pose_to_matrix(object_pose), self.stick_cones)
         rng = np.random.default_rng([plan.config.seed, frames[0], STREAM_INIT, 2])
         subject, poses, report = estimate_shape(capture.meta.subject, cameras, observed, pose, rng, settings.rounds,
-                                                frames=frames, floor=settings.floor, lengths=settings.lengths)
+                                                frames=frames, floor=settings.floor, lengths=settings.lengths,
+                                                stick=stick)
         log.info("init.shape: %s", report)
         self.plan = dataclasses.replace(plan, model=body_model(subject))
         self.subject = subject

@@ -39,9 +39,10 @@ so the search is derivative-free. Every factor also carries a weak Gaussian prio
 (:data:`PRIOR_WEIGHT` at one sigma, :data:`LENGTH_SIGMA`, :data:`RADIUS_SIGMA`,
 :data:`STATURE_SIGMA`), which keeps a factor the silhouettes cannot see where it was.
 
-The stick, when the capture has object masks, is cut out of the silhouettes (``silhouette & ~object``)
-rather than rendered: its pose is known only in the first frame. The hands it covers lose a few
-pixels; their factors lean on the prior.
+The stick, when there is one, is rendered with the body at its given pose (``stick=``), as the
+tracker renders it; the run then fits the first frame only, the one whose stick pose it knows.
+(Cutting the stick's masks out of the silhouettes instead was tried: it cuts a band out of the
+trunk and arms behind a stick held in front of the belly, and grasp's left arm was lost.)
 
 The result is a ``subject`` mapping of the form ``capture.yaml`` takes (``scale``, ``lengths``,
 ``radii``), written to the results file's ``/subject`` and used by the run and by ``evaluate``.
@@ -216,6 +217,7 @@ def estimate_shape(
     frames: Sequence[int] | None = None,
     floor: bool = True,
     lengths: bool = True,
+    stick: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[dict, np.ndarray, ShapeReport]:
     """Fit the shape factors and the poses of F frames to their silhouettes (module notes).
 
@@ -240,6 +242,8 @@ def estimate_shape(
     lengths : bool
         Fit the stature and the lengths too; False: the radii only (the lengths and stature stay
         the starting subject's).
+    stick : (matrix (4, 4), cones (1, 4)), optional
+        A stick rendered with the body in every fitted frame (give one frame with an object).
 
     Returns
     -------
@@ -257,7 +261,7 @@ def estimate_shape(
     if not observed or any(len(v) != len(cameras) for v in observed):
         raise ValueError(f"observed: expected frames of {len(cameras)} masks (one per camera)")
     layout = ShapeLayout.of(subject)
-    objective = _Objective(layout, cameras, observed, floor)
+    objective = _Objective(layout, cameras, observed, floor, stick)
     factors = np.ones(layout.size)
     free = range(layout.size) if lengths else range(1 + len(layout.length_groups), layout.size)
     low, high = layout.bounds()
@@ -298,13 +302,13 @@ def estimate_shape(
 class _Objective:
     """Mean ``1 - IoU`` over views and frames, the floor term and the factor priors."""
 
-    def __init__(self, layout: ShapeLayout, cameras, observed, floor: bool) -> None:
-        self.layout, self.cameras, self.observed, self.floor = layout, cameras, observed, floor
+    def __init__(self, layout: ShapeLayout, cameras, observed, floor: bool, stick) -> None:
+        self.layout, self.cameras, self.observed, self.floor, self.stick = layout, cameras, observed, floor, stick
         self.prior_scale = PRIOR_WEIGHT / layout.sigmas() ** 2
 
     def frame_errors(self, model: KinematicModel, frame: int) -> Callable[[np.ndarray], np.ndarray]:
         """Particles (P, D) -> their error in one frame (P,): ``1 - IoU`` plus the floor term."""
-        silhouette = human_error_function(model, self.cameras, self.observed[frame])
+        silhouette = human_error_function(model, self.cameras, self.observed[frame], stick=self.stick)
         if not self.floor:
             return silhouette
         cones = model.cones[model.rendered]

@@ -530,7 +530,8 @@ class ShapeConfig:
     ----------
     frames : int
         The first frames fitted together (>= 1): a pose error differs from frame to frame, a
-        shape error does not.
+        shape error does not. A run with an object fits its first frame only, with the stick
+        rendered at its first pose (its later poses are not known yet).
     rounds : int
         Rounds of pose annealing and factor search (:mod:`hoitrack_cli.init.shape`).
     views : 'tracking', 'all' or tuple of str
