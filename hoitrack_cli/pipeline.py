@@ -941,6 +941,7 @@ def summarise(plan: RunPlan, *, resumed_from: int, seconds: float, tracked: int)
         "seed": plan.config.seed,
         "init": plan.init.source,
         "init_views": list(plan.init.views),
+        "subject": results.subject_source,  # capture.yaml, or the init.shape fit (/subject)
         "runs": runs,
         "object_mean_error": _finite_mean(results.object_error) if results.object_error is not None else None,
         "resumed_from_frames": resumed_from,

@@ -4,6 +4,7 @@ silhouettes, the factor layout, the floor term, and the run's ``/subject`` (writ
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import h5py
@@ -244,3 +245,12 @@ def test_the_tracker_floor_term_costs_only_a_body_below_the_floor():
     assert human_error_function(model, cameras, observed, floor_weight=0.0)(poses).tobytes() == plain.tobytes()
     with pytest.raises(ValueError, match="floor_weight"):
         HumanSettings(floor_weight=-1.0)
+
+
+def test_the_track_summary_says_where_the_body_came_from(tmp_path):
+    result = CliRunner().invoke(app, ["track", str(_config(tmp_path, 2, {"frames": 1, "rounds": 1})), "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout[result.stdout.index("{"):])
+    assert summary["subject"].startswith("init.shape: fitted on frames 0-0 of views cam0, cam2, cam4, cam6")
+    text = CliRunner().invoke(app, ["track", str(_config(tmp_path, 2, {"frames": 1, "rounds": 1})), "--overwrite"])
+    assert "body: init.shape" in text.output

@@ -109,6 +109,8 @@ def format_track_summary(summary: dict) -> str:
         lines.append(f"  {main} / baseline, frames >= 20: {summary['error_ratio_from_frame_20']:.3f}")
     if summary.get("init_views"):
         lines.append(f"  first pose: {summary['init']}")
+    if (summary.get("subject") or "capture.yaml") != "capture.yaml":
+        lines.append(f"  body: {summary['subject']}")
     return "\n".join(lines)
 
 
