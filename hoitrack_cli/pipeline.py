@@ -587,8 +587,7 @@ class _Session:
         run tracks with that body from here on. Returns the first frame's refitted pose.
 
         With an object, the first frame only, with the stick rendered at its first pose (as the
-        tracker renders it): the stick's later poses are not known yet, and cutting its masks out
-        of the silhouettes instead cuts a band out of the trunk and arms behind it."""
+        tracker renders it) and that frame's pose kept (:mod:`hoitrack_cli.init.shape`'s notes)."""
         from .init.shape import estimate_shape
 
         plan, capture = self.plan, self.plan.capture
@@ -602,7 +601,7 @@ class _Session:
         rng = np.random.default_rng([plan.config.seed, frames[0], STREAM_INIT, 2])
         subject, poses, report = estimate_shape(capture.meta.subject, cameras, observed, pose, rng, settings.rounds,
                                                 frames=frames, floor=settings.floor, lengths=settings.lengths,
-                                                stick=stick)
+                                                stick=stick, refit_pose=not plan.has_object)
         log.info("init.shape: %s", report)
         self.plan = dataclasses.replace(plan, model=body_model(subject))
         self.subject = subject

@@ -40,9 +40,12 @@ so the search is derivative-free. Every factor also carries a weak Gaussian prio
 :data:`STATURE_SIGMA`), which keeps a factor the silhouettes cannot see where it was.
 
 The stick, when there is one, is rendered with the body at its given pose (``stick=``), as the
-tracker renders it; the run then fits the first frame only, the one whose stick pose it knows.
-(Cutting the stick's masks out of the silhouettes instead was tried: it cuts a band out of the
-trunk and arms behind a stick held in front of the belly, and grasp's left arm was lost.)
+tracker renders it; the run then fits the first frame only, the one whose stick pose it knows, and
+keeps its pose (``refit_pose=False``): the annealing knows nothing of Eq. 4-6, and an arm it moves
+off the stick starts the tracker with a hand that should hold it and does not (walk_stick, 4 views:
+the right hand's contact right on 0 of the frames). Cutting the stick's masks out of the
+silhouettes instead was tried: it cuts a band out of the trunk and arms behind a stick held in
+front of the belly (grasp, 8 views: the left arm lost, 80 mm).
 
 The result is a ``subject`` mapping of the form ``capture.yaml`` takes (``scale``, ``lengths``,
 ``radii``), written to the results file's ``/subject`` and used by the run and by ``evaluate``.
@@ -218,6 +221,7 @@ def estimate_shape(
     floor: bool = True,
     lengths: bool = True,
     stick: tuple[np.ndarray, np.ndarray] | None = None,
+    refit_pose: bool = True,
 ) -> tuple[dict, np.ndarray, ShapeReport]:
     """Fit the shape factors and the poses of F frames to their silhouettes (module notes).
 
@@ -244,6 +248,9 @@ def estimate_shape(
         the starting subject's).
     stick : (matrix (4, 4), cones (1, 4)), optional
         A stick rendered with the body in every fitted frame (give one frame with an object).
+    refit_pose : bool
+        Anneal the poses between the factor searches (with one frame and ``False`` the pose stays
+        ``pose``: a hand holding the stick stays where the start put it).
 
     Returns
     -------
@@ -270,9 +277,12 @@ def estimate_shape(
                       len(observed), axis=0)
     cost_start = None
     evaluations = 0
+    if not refit_pose and len(observed) > 1:
+        raise ValueError("refit_pose=False fits one frame (the later frames' poses come from annealing)")
     for k in range(int(rounds)):
-        poses, n = objective.anneal_poses(model, poses, rng, chain=k == 0)
-        evaluations += n
+        if refit_pose:
+            poses, n = objective.anneal_poses(model, poses, rng, chain=k == 0)
+            evaluations += n
         cost = objective.total(factors, poses)
         cost_start = cost if cost_start is None else cost_start
         step = FIRST_STEP / 2 ** k
@@ -288,8 +298,9 @@ def estimate_shape(
             if costs[best] < cost:
                 factors[i], cost = values[best], costs[best]
         model = layout.model(factors)
-    poses, n = objective.anneal_poses(model, poses, rng, chain=False)
-    evaluations += n
+    if refit_pose:
+        poses, n = objective.anneal_poses(model, poses, rng, chain=False)
+        evaluations += n
     report = ShapeReport(
         factors=dict(zip(layout.names(), (round(float(f), 4) for f in factors))),
         cost_start=float(cost_start), cost_end=float(objective.total(factors, poses)),
