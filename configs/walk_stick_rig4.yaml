@@ -13,8 +13,7 @@ human: {particles: 100, layers: 10, object_context: true,
         search: partitioned,           # trunk, then each limb (tracking/partition.py)
         refine: {steps: 5}}            # 5 Levenberg-Marquardt steps after each frame's annealing (README: Many views)
 contact: {p_letgo: 0.01, threshold_mm: 100, slide_sigma_mm: 10}
-init: {pose: groundtruth,           # or bootstrap: {} (no truth), or joints: FILE
-       shape: {}}                   # fit the radii to the first 3 frames (README: Many views, the subject's shape)
+init: {pose: groundtruth}           # or bootstrap: {} (no truth); shape: {} fits the radii (README: Many views)
 output: ../runs/walk_stick_rig4.h5
 compare: false                     # true adds the baseline on the same 4 views (twice the time)
 seed: 0

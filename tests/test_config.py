@@ -12,7 +12,6 @@ from hoitrack_cli.core.errors import ConfigError, InputError
 from hoitrack_cli.io.config import (
     InitConfig,
     RunConfig,
-    ShapeConfig,
     ViewsConfig,
     config_to_dict,
     config_to_yaml,
@@ -94,10 +93,10 @@ def test_shipped_rig_configs_track_every_view_or_hold_four_out() -> None:
         assert (rig4.views.human, rig4.views.heldout) == (("cam0", "cam2", "cam4", "cam6"), "auto")
         paper = load_config(configs / f"{name}.yaml")
         assert (paper.views.human, paper.views.heldout) == ("cam0", "auto")  # the paper's configs unchanged
-        for cfg in (rig, rig4):  # everything but the views, the human search and the shape as in the paper's
+        for cfg in (rig, rig4):  # everything but the views and the human search as in the paper's config
             assert dataclasses.replace(cfg, views=paper.views, output=paper.output, compare=paper.compare,
-                                       human=paper.human, init=paper.init) == paper
-            assert cfg.init == dataclasses.replace(paper.init, shape=ShapeConfig())  # the radii fitted
+                                       human=paper.human) == paper
+            assert cfg.init.shape is None  # init.shape is opt-in: the motion suite found it worse (README)
         refined = dataclasses.replace(paper.human, refine=dataclasses.replace(paper.human.refine, steps=5))
         assert rig.human == refined  # the README's "Many views" measures these choices
         assert rig4.human == dataclasses.replace(refined, search="partitioned")
