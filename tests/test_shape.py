@@ -215,7 +215,7 @@ def test_a_resumed_run_with_init_shape_reads_its_subject_back(tmp_path):
         assert a[key].tobytes() == b[key].tobytes(), key
 
 
-def test_init_shape_for_the_hand_model_and_bad_settings_are_refused(tmp_path):
+def test_bad_init_shape_settings_are_refused_naming_the_key(tmp_path):
     path = _config(tmp_path, 2, {"frames": 0})
     result = CliRunner().invoke(app, ["track", str(path), "--quiet"])
     assert result.exit_code == 2 and "init.shape" in result.output + result.stderr and "frames" in result.output + result.stderr
