@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import cv2
+import h5py
 import numpy as np
 import yaml
 
@@ -139,3 +140,17 @@ def calib_cli():
 
     runner = CliRunner()
     return lambda *args: runner.invoke(app, [str(a) for a in args])
+
+
+def results_datasets(path: Path, *, checkpoint: bool = False) -> dict[str, np.ndarray]:
+    """Every dataset of an HDF5 file by its path, read whole; ``/checkpoint`` (the filters' state,
+    not results) only with ``checkpoint``. For byte-for-byte comparisons of two runs."""
+    out = {}
+
+    def read(name, item):
+        if isinstance(item, h5py.Dataset) and (checkpoint or not name.startswith("checkpoint")):
+            out[name] = item[()]
+
+    with h5py.File(path, "r") as f:
+        f.visititems(read)
+    return out

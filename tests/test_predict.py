@@ -6,10 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pytest
 import yaml
+from helpers import results_datasets
 from typer.testing import CliRunner
 
 from hoitrack_cli.cli.app import app
@@ -202,14 +202,6 @@ def _config(tmp_path: Path, n_frames: int, human: dict | None = None) -> Path:
     return path
 
 
-def _results(path: Path) -> dict[str, np.ndarray]:
-    out = {}
-    with h5py.File(path, "r") as f:
-        f.visititems(lambda name, item: out.__setitem__(name, item[()])
-                     if isinstance(item, h5py.Dataset) and not name.startswith("checkpoint") else None)
-    return out
-
-
 def _track(config: Path):
     return CliRunner().invoke(app, ["track", str(config), "--quiet"])
 
@@ -225,7 +217,7 @@ def test_the_default_is_eq2_and_a_zero_damping_changes_nothing(tmp_path):
         folder = tmp_path / name
         folder.mkdir()
         assert _track(_config(folder, 4, human)).exit_code == 0
-        results[name] = _results(folder / "grasp.h5")
+        results[name] = results_datasets(folder / "grasp.h5")
     assert results["default"].keys() == results["zero"].keys()
     for key in results["default"]:
         if key != "meta/config_yaml" and "config" not in key:
@@ -252,7 +244,7 @@ def test_an_interrupted_run_with_prediction_resumes_to_the_same_file(tmp_path, p
     assert read_results(cut / "grasp.h5", allow_incomplete=True).frames.tolist() == [0, 1]
     result = CliRunner().invoke(app, ["track", str(_config(cut, 5, human)), "--resume", "--quiet"])
     assert result.exit_code == 0, result.output
-    a, b = _results(whole / "grasp.h5"), _results(cut / "grasp.h5")
+    a, b = results_datasets(whole / "grasp.h5"), results_datasets(cut / "grasp.h5")
     for key in a:
         assert a[key].tobytes() == b[key].tobytes(), key
 

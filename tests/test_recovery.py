@@ -16,17 +16,36 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from helpers import results_datasets
 
 from hoitrack_cli.evaluation.evaluate import evaluate_results
-from hoitrack_cli.init.recovery import capture_test, recover_pose, recovered_contact, recovery_starts
+from hoitrack_cli.init.recovery import (
+    capture_test,
+    recover_pose,
+    recovered_contact,
+    recovery_starts,
+)
 from hoitrack_cli.io.capture import Capture
 from hoitrack_cli.io.config import RecoveryConfig, load_config
-from hoitrack_cli.io.results import FrameRecord, ResultsWriter, RunRecord, Status, read_groundtruth, read_results
+from hoitrack_cli.io.results import (
+    FrameRecord,
+    ResultsWriter,
+    RunRecord,
+    Status,
+    read_groundtruth,
+    read_results,
+)
 from hoitrack_cli.models.body import body_model
 from hoitrack_cli.models.kinematic import forward_kinematics, joint_positions
 from hoitrack_cli.pipeline import _Session, plan_run
 from hoitrack_cli.render.spans import ObservedMask, render_masks
-from hoitrack_cli.tracking.confidence import LossDetector, LossThresholds, assess, max_joint_speed, view_spread
+from hoitrack_cli.tracking.confidence import (
+    LossDetector,
+    LossThresholds,
+    assess,
+    max_joint_speed,
+    view_spread,
+)
 from hoitrack_cli.tracking.tracker import human_error_function
 
 REPO = Path(__file__).resolve().parents[1]
@@ -323,14 +342,6 @@ def _strict_config(folder: Path, n_frames: int) -> Path:
     return path
 
 
-def _all_datasets(path: Path) -> dict[str, np.ndarray]:
-    out = {}
-    with h5py.File(path, "r") as f:
-        f.visititems(lambda name, item: out.__setitem__(name, item[()])
-                     if isinstance(item, h5py.Dataset) and not name.startswith("checkpoint") else None)
-    return out
-
-
 @pytest.mark.integration
 def test_a_resumed_run_with_recoveries_writes_the_uninterrupted_rows(tmp_path):
     from hoitrack_cli.pipeline import run_plan
@@ -350,7 +361,7 @@ def test_a_resumed_run_with_recoveries_writes_the_uninterrupted_rows(tmp_path):
     # Every frame judged lost (none can pass fit_max 0.05, so none is recovered); searched again
     # at frames 0, 2 and 4 (retry_after 2): the cut at frame 3 falls after a re-seeded set.
     assert np.all(status & Status.LOST) and not np.any(status & Status.RECOVERED)
-    a, b = _all_datasets(whole / "run.h5"), _all_datasets(cut / "run.h5")
+    a, b = results_datasets(whole / "run.h5"), results_datasets(cut / "run.h5")
     assert a.keys() == b.keys()
     for name in a:
         assert a[name].tobytes() == b[name].tobytes(), name

@@ -11,6 +11,7 @@ import h5py
 import numpy as np
 import pytest
 import yaml
+from helpers import results_datasets
 from typer.testing import CliRunner
 
 from hoitrack_cli.cli.app import app
@@ -161,14 +162,6 @@ def _config(folder: Path, n_frames: int, shape: dict | None) -> Path:
     return path
 
 
-def _datasets(path: Path) -> dict[str, np.ndarray]:
-    out = {}
-    with h5py.File(path, "r") as f:
-        f.visititems(lambda name, item: out.__setitem__(name, item[()])
-                     if isinstance(item, h5py.Dataset) and not name.startswith("checkpoint") else None)
-    return out
-
-
 def test_a_run_with_init_shape_tracks_with_and_stores_the_fitted_subject(tmp_path):
     plain, fitted = tmp_path / "plain", tmp_path / "fitted"
     plain.mkdir(), fitted.mkdir()
@@ -209,7 +202,7 @@ def test_a_resumed_run_with_init_shape_reads_its_subject_back(tmp_path):
         run_plan(plan, progress=interrupt_after_two)
     result = CliRunner().invoke(app, ["track", str(_config(cut, 4, shape)), "--resume", "--quiet"])
     assert result.exit_code == 0, result.output
-    a, b = _datasets(whole / "grasp.h5"), _datasets(cut / "grasp.h5")
+    a, b = results_datasets(whole / "grasp.h5"), results_datasets(cut / "grasp.h5")
     assert a.keys() == b.keys()
     for key in a:
         assert a[key].tobytes() == b[key].tobytes(), key
@@ -228,7 +221,11 @@ def test_the_tracker_floor_term_costs_only_a_body_below_the_floor():
     # human.floor_weight: a body sunk 30 mm into the floor costs 3 x floor_weight more than the
     # same silhouettes' 1 - IoU; one standing on it or lifted costs nothing more; weight 0 is the
     # plain error, bit for bit.
-    from hoitrack_cli.tracking.tracker import FLOOR_MM, HumanSettings, human_error_function
+    from hoitrack_cli.tracking.tracker import (
+        FLOOR_MM,
+        HumanSettings,
+        human_error_function,
+    )
 
     model = body_model()
     capture = Capture.open(SAMPLE / "walk_stick")

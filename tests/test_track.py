@@ -10,10 +10,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pytest
 import yaml
+from helpers import results_datasets
 from oracle import dense_masks
 from typer.testing import CliRunner
 
@@ -55,10 +55,7 @@ def _run(*args: str):
 
 
 def _datasets(path: Path) -> dict[str, np.ndarray]:
-    out = {}
-    with h5py.File(path, "r") as f:
-        f.visititems(lambda name, item: out.__setitem__(name, item[()]) if isinstance(item, h5py.Dataset) else None)
-    return out
+    return results_datasets(path, checkpoint=True)
 
 
 # --- an end-to-end run through the command line --------------------------------------------------
