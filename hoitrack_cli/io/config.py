@@ -509,10 +509,7 @@ class BootstrapConfig:
 
     def __post_init__(self) -> None:
         _check_positive(self, "particles", "layers", "restarts")
-        if not isinstance(self.views, str):
-            if not self.views:
-                raise ValueError("views: needs at least one view (or tracking, all)")
-            _check_unique("views", self.views)
+        _check_view_choice(self.views)
 
 
 @dataclass(frozen=True)
@@ -520,9 +517,10 @@ class ShapeConfig:
     """The subject's shape estimated before tracking (``init.shape``; issue 16;
     :mod:`hoitrack_cli.init.shape`).
 
-    The stature, the length of every segment group (left and right together) and the radii of
-    every rendered one are fitted, with the poses of the first ``frames`` frames, to the
-    silhouettes of ``views``, starting from the capture's ``subject`` entry (a hint). The fitted
+    The radii of every rendered segment group (left and right together; with ``lengths`` also
+    every group's length and the stature) are fitted, with the poses of the first ``frames``
+    frames, to the silhouettes of ``views``, starting from the capture's ``subject`` entry (a
+    hint). Opt-in: not in the shipped configs (README: Many views, the subject's shape). The fitted
     dimensions are stored in ``/subject`` and the run tracks with them (``evaluate`` reads them
     back). Absent (the default), the run tracks with the capture's subject, bit for bit as before.
 
@@ -542,9 +540,10 @@ class ShapeConfig:
         real silhouettes carry under the feet. False for a capture that starts mid-jump.
     lengths : bool
         Fit the stature and the segment lengths as well as the radii. Off by default: on the
-        synthetic captures (406 x 306, medium noise) the fitted lengths made tracking worse
-        (walk, 8 views: 24.9 -> 25.8 mm from the true pose, 26.4 -> 33.9 from the bootstrap),
-        the radii alone did not (README: Many views, the subject's shape).
+        synthetic captures (406 x 306, medium noise) the fitted lengths made tracking worse than
+        the radii alone (walk, 8 views, seed 0: 23.4 against 22.3 mm from the true pose, 27.8
+        against 25.5 from the bootstrap), and over the motion suite even the radii alone made it
+        worse than no fit (README: Many views, the subject's shape).
     """
 
     frames: int = 3
@@ -555,10 +554,7 @@ class ShapeConfig:
 
     def __post_init__(self) -> None:
         _check_positive(self, "frames", "rounds")
-        if not isinstance(self.views, str):
-            if not self.views:
-                raise ValueError("views: needs at least one view (or tracking, all)")
-            _check_unique("views", self.views)
+        _check_view_choice(self.views)
 
 
 @dataclass(frozen=True)
@@ -682,6 +678,15 @@ def _check_positive(obj: object, *names: str) -> None:
         value = getattr(obj, name)
         if value < 1:
             raise ValueError(f"{name}: must be >= 1, got {value}")
+
+
+def _check_view_choice(views) -> None:
+    """``tracking``, ``all`` or a non-empty list of distinct view names (``init.bootstrap.views``,
+    ``init.shape.views``); the names themselves are checked against the capture when it is opened."""
+    if not isinstance(views, str):
+        if not views:
+            raise ValueError("views: needs at least one view (or tracking, all)")
+        _check_unique("views", views)
 
 
 def _check_unique(name: str, views: tuple[str, ...]) -> None:
