@@ -265,7 +265,7 @@ def plan_run(config: RunConfig, output: Path | None = None) -> RunPlan:
         raise ConfigError(f"{motion_path}: the motion model's parameters are not the body model's")
     init = _initial_state(config, capture, model, frames[0], bool(object_views), human_views)
     shape = config.init.shape
-    shape_views = () if shape is None else _bootstrap_views(shape.views, capture, human_views, "init.shape.views")
+    shape_views = () if shape is None else _init_views(shape.views, capture, human_views, "init.shape.views")
     return RunPlan(
         config=config, capture=capture, output=_output_path(config, capture, output),
         frames=frames, views=views, object_views=object_views, human_views=human_views, heldout_views=heldout,
@@ -424,7 +424,7 @@ def _initial_state(config: RunConfig, capture: Capture, model: KinematicModel, f
                    has_object: bool, human_views: tuple[str, ...]) -> InitialState:
     init = config.init
     if init.bootstrap is not None:
-        views = _bootstrap_views(init.bootstrap.views, capture, human_views)
+        views = _init_views(init.bootstrap.views, capture, human_views)
         which = {human_views: "the tracking view" + "s" * (len(views) > 1), capture.views: "all views"}.get(views)
         return InitialState(None, None, None, f"bootstrap search of frame {first} on "
                             f"{which or 'views'} {', '.join(views)}", views)
@@ -454,10 +454,10 @@ def _initial_state(config: RunConfig, capture: Capture, model: KinematicModel, f
     return InitialState(read_pose_file(init.pose, model), None, None, f"pose file {init.pose}")
 
 
-def _bootstrap_views(choice, capture: Capture, human_views: tuple[str, ...],
-                     key: str = "init.bootstrap.views") -> tuple[str, ...]:
-    """``init.bootstrap.views`` (or ``key``) resolved: ``tracking`` the human views, ``all`` every
-    view, or names."""
+def _init_views(choice, capture: Capture, human_views: tuple[str, ...],
+                key: str = "init.bootstrap.views") -> tuple[str, ...]:
+    """``init.bootstrap.views`` or ``init.shape.views`` (``key``) resolved: ``tracking`` the human
+    views, ``all`` every view, or names."""
     if choice == "tracking":
         return human_views
     if choice == "all":
@@ -595,9 +595,7 @@ class _Session:
         frames = plan.frames[:1] if plan.has_object else plan.frames[: settings.frames]
         cameras = [capture.camera(v) for v in plan.shape_views]
         observed = [[ObservedMask.from_mask(capture.silhouette(v, f)) for v in plan.shape_views] for f in frames]
-        stick = None
-        if plan.has_object and self.stick_cones is not None:
-            stick = (stick_pose_to_matrix(object_pose), self.stick_cones)
+        stick = (stick_pose_to_matrix(object_pose), self.stick_cones) if plan.has_object else None
         rng = np.random.default_rng([plan.config.seed, frames[0], STREAM_INIT, 2])
         subject, poses, report = estimate_shape(capture.meta.subject, cameras, observed, pose, rng, settings.rounds,
                                                 frames=frames, floor=settings.floor, lengths=settings.lengths,

@@ -588,8 +588,7 @@ def tracking_models(capture, results) -> tuple[KinematicModel, np.ndarray | None
     from ..models.body import body_model
     from ..models.stick import stick_model
 
-    subject = getattr(results, "subject", None)
-    model = body_model(capture.meta.subject if subject is None else subject)
+    model = body_model(capture.meta.subject if results.subject is None else results.subject)
     if tuple(model.param_names) != tuple(results.param_names):
         raise ValueError("the results' pose parameters are not the body model's")
     if results.object_matrix is None:

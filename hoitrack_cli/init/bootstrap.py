@@ -402,17 +402,18 @@ def bootstrap_pose(
         result = run(np.repeat(start_pose[None], n_heading, axis=0), None, trunk_std, max(3, layers // 2))
         heading_results.append((float(result.errors.min()), heading, start_pose))
     heading_errors = tuple(e for e, _, _ in heading_results)
-    # The best headings, each with its 180-degree partner: a silhouette tells front from back
-    # only by the feet and the bending of knees and elbows, which the trunk-only heading stage
-    # cannot see, so both go through the full search and the final error decides.
-    starts = []
-    for i in np.argsort(heading_errors, kind="stable")[:keep_headings]:
-        _, heading, start_pose = heading_results[i]
-        flipped = start_pose.copy()
-        flipped[model.root_rotation[0]] = heading + np.pi
-        starts += [(heading, start_pose), (float(heading + np.pi), flipped)]
     if lying:  # face up against face down is as hard for the trunk stage as front against back
         starts = [(heading, start_pose) for _, heading, start_pose in heading_results]
+    else:
+        # The best headings, each with its 180-degree partner: a silhouette tells front from back
+        # only by the feet and the bending of knees and elbows, which the trunk-only heading stage
+        # cannot see, so both go through the full search and the final error decides.
+        starts = []
+        for i in np.argsort(heading_errors, kind="stable")[:keep_headings]:
+            _, heading, start_pose = heading_results[i]
+            flipped = start_pose.copy()
+            flipped[model.root_rotation[0]] = heading + np.pi
+            starts += [(heading, start_pose), (float(heading + np.pi), flipped)]
 
     candidates = []
     for heading, start_pose in starts:
