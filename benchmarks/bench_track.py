@@ -11,12 +11,18 @@ Figures (medians over ``--rounds``; rounds alternate the configurations so that 
 shared machine slows each of them alike):
 
 - ``track_frames_per_s``: the paper's tracker (object context, ``compare: false``), numba
-  threads as configured (all cores by default);
-- ``single_thread_frames_per_s``: the same on one numba thread, in the same rounds;
+  threads as configured (all cores by default), as ``hoitrack track`` runs it: the next
+  frame's object filter on a worker thread while this frame's human filter runs
+  (:class:`hoitrack_cli.pipeline._FramesAhead`; none on one thread);
+- ``sequential_frames_per_s``: the same, frame after frame on one Python thread
+  (``run_plan(lookahead=False)``), and ``lookahead_gain``, the ratio of the two;
+- ``single_thread_frames_per_s``: the same on one numba thread (no worker), in the same rounds;
 - ``ratio_vs_single_thread`` and ``parallel_efficiency`` (the ratio / the thread count);
 - ``compare_frames_per_s``: ``compare: true`` (the baseline run in the same file, what the
-  shipped configs do), default threads;
-- the stage breakdown of the ``track`` and the ``single_thread`` runs, seconds per frame: the
+  shipped configs do), default threads, with the worker;
+- the stage breakdown of the ``sequential`` and the ``single_thread`` runs (one Python thread:
+  the wrappers below attribute time to one stage at a time; the ``track`` and ``compare`` runs,
+  whose stages overlap, are timed whole, without the wrappers), seconds per frame: the
   object filter, the human filter, inside the human filter the forward kinematics (every call,
   those of the contact proposals included) and the contact proposals (Eq. 4-6), the kernel's share (time inside
   the compiled overlap kernel that ``silhouette_errors`` calls, per outer stage), Eq. 7 (the
@@ -24,10 +30,10 @@ shared machine slows each of them alike):
   and decoding, Python between the stages);
 - ``human_overhead_ratio``: the human stage's time per particle-view evaluation over the
   kernel's own time per evaluation in that stage (1.0 = nothing but the kernel).
-- with ``--pyramid K [K ...]``: ``pyramidK_frames_per_s``, the ``track`` case with
+- with ``--pyramid K [K ...]``: ``pyramidK_frames_per_s``, the ``sequential`` case with
   ``STAGE.pyramid_level=K`` for each stage of ``--pyramid-stages`` (default: object and human;
   coarse to fine, :mod:`hoitrack_cli.render.pyramid`), in the same rounds, its ratio to
-  ``track_frames_per_s`` and its stage breakdown.
+  ``sequential_frames_per_s`` and its stage breakdown.
 
 ``--set KEY=VALUE`` (repeatable) overrides the config of every case, as ``hoitrack track --set``.
 
@@ -161,9 +167,10 @@ class StageClock:
 
 
 def run_once(capture: Path, frames: int, compare: bool, out: Path, threads: int, timed: bool,
-             clock=time.perf_counter, extra: tuple[str, ...] = ()) -> tuple[float, dict[str, float], dict[str, float]]:
+             clock=time.perf_counter, extra: tuple[str, ...] = (), lookahead: bool = True
+             ) -> tuple[float, dict[str, float], dict[str, float]]:
     """Seconds per frame of one run, its stage seconds per frame and evaluations per frame
-    (``extra``: more ``KEY=VALUE`` config overrides)."""
+    (``extra``: more ``KEY=VALUE`` config overrides; ``lookahead``: :func:`pipeline.run_plan`'s)."""
     config = REPO / "configs" / "walk_stick.yaml"
     overrides = [f"capture={capture}", f"frames.stop={frames}", f"compare={'true' if compare else 'false'}",
                  f"output={out}", *extra]
@@ -174,7 +181,7 @@ def run_once(capture: Path, frames: int, compare: bool, out: Path, threads: int,
         stage_clock.__enter__()
     try:
         start = clock()
-        pipeline.run_plan(plan, overwrite=True)
+        pipeline.run_plan(plan, overwrite=True, lookahead=lookahead)
         seconds = clock() - start
     finally:
         stage_clock.__exit__(None, None, None)
@@ -197,18 +204,19 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a config override for every case (repeatable)")
     parser.add_argument("--pyramid", type=int, nargs="+", default=[], metavar="K",
-                        help="also time the track case with each stage's pyramid_level=K")
+                        help="also time the sequential case with each stage's pyramid_level=K")
     parser.add_argument("--pyramid-stages", nargs="+", choices=("object", "human"), default=["object", "human"])
     args = parser.parse_args()
     capture = args.capture.resolve()
     clock = time.thread_time if args.cpu else time.perf_counter
 
     base = tuple(args.set)
-    cases = {"track": (False, args.threads, base), "single_thread": (False, 1, base),
-             "compare": (True, args.threads, base)}
+    # (compare, threads, overrides, lookahead); the stage wrappers time the one-Python-thread cases only
+    cases = {"track": (False, args.threads, base, True), "sequential": (False, args.threads, base, False),
+             "single_thread": (False, 1, base, False), "compare": (True, args.threads, base, True)}
     for level in args.pyramid:
-        cases[f"pyramid{level}"] = (False, args.threads,
-                                    base + tuple(f"{stage}.pyramid_level={level}" for stage in args.pyramid_stages))
+        cases[f"pyramid{level}"] = (False, args.threads, base + tuple(
+            f"{stage}.pyramid_level={level}" for stage in args.pyramid_stages), False)
     per_frame = {name: [] for name in cases}
     stages = {name: {k: [] for k in STAGES} for name in cases}
     evaluations: dict[str, dict[str, float]] = {}
@@ -217,9 +225,10 @@ def main() -> None:
         for extra in dict.fromkeys(case[2] for case in cases.values()):  # load the numba caches
             run_once(capture, min(2, args.frames), False, out, args.threads, False, extra=extra)
         for _ in range(args.rounds):
-            for name, (compare, threads, extra) in cases.items():
-                seconds, stage, evaluations[name] = run_once(capture, args.frames, compare, out, threads,
-                                                             not args.no_stages, clock, extra)
+            for name, (compare, threads, extra, lookahead) in cases.items():
+                timed = not args.no_stages and not lookahead
+                seconds, stage, evaluations[name] = run_once(capture, args.frames, compare, out, threads, timed,
+                                                             clock, extra, lookahead)
                 per_frame[name].append(seconds)
                 for key in STAGES:
                     stages[name][key].append(stage[key])
@@ -235,6 +244,8 @@ def main() -> None:
     print(f"# {capture.name} frames [0, {args.frames}), {args.rounds} rounds (medians); object 8 views x 500 "
           "particles x 10 layers; human 1 view x 100 particles x 10 layers")
     print(f"track_frames_per_s: {fps['track']:.3f}")
+    print(f"sequential_frames_per_s: {fps['sequential']:.3f}")
+    print(f"lookahead_gain: {fps['track'] / fps['sequential']:.3f}")
     print(f"single_thread_frames_per_s: {fps['single_thread']:.3f}")
     print(f"ratio_vs_single_thread: {ratio:.3f}")
     print(f"parallel_efficiency: {ratio / args.threads:.3f}")
@@ -243,12 +254,12 @@ def main() -> None:
     if base:
         print(f"# every case with --set {' '.join(base)}")
     for name in pyramids:
-        print(f"# {name}: the track case with {' '.join(cases[name][2][len(base):])}")
+        print(f"# {name}: the sequential case with {' '.join(cases[name][2][len(base):])}")
         print(f"{name}_frames_per_s: {fps[name]:.3f}")
-        print(f"{name}_vs_track_ratio: {fps[name] / fps['track']:.3f}")
+        print(f"{name}_vs_sequential_ratio: {fps[name] / fps['sequential']:.3f}")
     if args.no_stages:
         return
-    for name in ("track", "single_thread", *pyramids):
+    for name in ("sequential", "single_thread", *pyramids):
         median = {k: statistics.median(v) for k, v in stages[name].items()}
         print(f"# stages, {name} runs, s per frame (kernel and kinematics/contact are inside their outer stage)")
         for key in STAGES:

@@ -38,6 +38,20 @@ Initialisation (``init:``)
   views searched are the results' root attribute ``init_views``. The stick and the contact
   state as for a pose file.
 
+The next frame's object filter, ahead (``run_plan(lookahead=True)``, the default)
+-------------------------------------------------------------------------------------
+The object filter of frame t+1 needs nothing of frame t's human filter (its particles, its own
+random stream ``[seed, t+1, 0]``, its masks), so while the main thread runs frame t's human
+filter, Eq. 7 and the results row, one worker thread reads frame t+1's masks and runs its object
+filter (:class:`_FramesAhead`). The compiled kernel and the mask decoding release the GIL, so on
+two cores the two overlap. The rows are the same, bit for bit, as without it (tested): the worker
+only ever computes what the main thread would have computed next, and hands over the object
+state of the frame the row belongs to. The worker runs only where it can pay and is safe: more
+than one numba thread (``--threads 1`` means one core: no worker) and a thread-safe numba
+threading layer (``omp`` or ``tbb``; ``workqueue`` aborts on concurrent parallel calls). An
+error of frame t+1 (a mask that fails to decode) is raised when frame t+1 is reached, after frame
+t's row is written, as without the worker; an interrupt stops the worker before the file closes.
+
 Files are read and written through :mod:`hoitrack_cli.io.capture` and :mod:`hoitrack_cli.io.results`;
 progress goes out through a callback (the CLI's tqdm bar).
 """
@@ -49,11 +63,13 @@ import logging
 import os
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 from . import __version__
@@ -483,7 +499,7 @@ class FrameProgress:
 
 
 def run_plan(plan: RunPlan, *, overwrite: bool = False, resume: bool = False,
-             progress: Callable[[FrameProgress], None] | None = None) -> dict[str, Any]:
+             progress: Callable[[FrameProgress], None] | None = None, lookahead: bool = True) -> dict[str, Any]:
     """Track every frame of the plan and write the results file; returns the run's summary.
 
     Parameters
@@ -496,6 +512,10 @@ def run_plan(plan: RunPlan, *, overwrite: bool = False, resume: bool = False,
         complete one is left alone and summarised).
     progress : callable, optional
         ``progress(FrameProgress)`` after each frame.
+    lookahead : bool
+        Run the next frame's object filter on a worker thread while this frame's human filter
+        runs, where that can pay (the module notes); False: one thread, frame after frame. The
+        results are the same either way.
 
     Returns
     -------
@@ -528,7 +548,7 @@ def run_plan(plan: RunPlan, *, overwrite: bool = False, resume: bool = False,
         )
     with writer:
         done_before = writer.frames_written
-        session = _HandSession(plan) if plan.config.model == "hand" else _Session(plan)
+        session = _HandSession(plan) if plan.config.model == "hand" else _Session(plan, lookahead=lookahead)
         remaining = plan.frames
         if done_before:
             state = writer.checkpoint
@@ -541,21 +561,101 @@ def run_plan(plan: RunPlan, *, overwrite: bool = False, resume: bool = False,
             session.start()
             if plan.config.model != "hand":
                 session.write_subject(writer)
-        for frame in remaining:
-            record, state, report = session.track(frame)
-            writer.append(record, checkpoint=state)
-            if progress is not None:
-                progress(FrameProgress(writer.frames_written, len(plan.frames), frame, **report))
+        try:
+            for frame, following in zip(remaining, (*remaining[1:], None)):
+                record, state, report = session.track(frame, following)
+                writer.append(record, checkpoint=state)
+                if progress is not None:
+                    progress(FrameProgress(writer.frames_written, len(plan.frames), frame, **report))
+        finally:
+            session.close()  # before the file closes: no worker still reading the capture
         writer.close(complete=True)
     return summarise(plan, resumed_from=done_before, seconds=time.perf_counter() - started,
                      tracked=len(remaining))
 
 
+@dataclass(frozen=True)
+class _FrameInputs:
+    """What a frame's human stage takes from before it (:meth:`_Session.prepare`).
+
+    Attributes
+    ----------
+    object_fields : dict
+        The object filter's estimate, as :class:`FrameRecord` fields (empty without an object).
+    stick : ndarray of shape (4, 4), or None
+        Its object-to-world matrix: the human filter's context.
+    object_state : dict of str to ndarray
+        The object filter's particle set after this frame (the checkpoint's ``object.*``).
+    silhouettes : dict of str to ObservedMask or MaskPyramid
+        Every view's observed silhouette, by view name (pyramids on the human views when
+        ``human.pyramid_level`` asks for them).
+    """
+
+    object_fields: dict[str, Any]
+    stick: np.ndarray | None
+    object_state: dict[str, np.ndarray]
+    silhouettes: dict[str, ObservedMask | MaskPyramid]
+
+
+class _FramesAhead:
+    """``prepare(frame)`` of the next frame on one worker thread while the caller works on this
+    one (the module notes, "The next frame's object filter, ahead").
+
+    :meth:`inputs` returns frame t's inputs (from the worker when they were asked for ahead,
+    else computed here) and hands frame t+1 to the worker. ``prepare`` must be a pure function of
+    the frames prepared before, in order (the object filter steps once per frame): the worker
+    prepares at most one frame, always the one after the last handed over.
+    """
+
+    def __init__(self, prepare: Callable[[int], _FrameInputs], enabled: bool) -> None:
+        self._prepare = prepare
+        self._enabled = enabled
+        self._executor: ThreadPoolExecutor | None = None
+        self._pending: tuple[int, Future] | None = None
+
+    def inputs(self, frame: int, following: int | None) -> _FrameInputs:
+        if self._pending is not None and self._pending[0] == frame:
+            inputs = self._pending[1].result()  # its error, if any, is frame t's: raised here, in order
+        else:
+            self.close()
+            inputs = self._prepare(frame)
+        self._pending = None
+        # Decided after a frame was prepared here: numba names its layer after its first parallel call.
+        self._enabled = self._enabled and _overlap_is_safe()
+        if self._enabled and following is not None:
+            if self._executor is None:
+                threads = numba.get_num_threads()  # thread-local in numba: the worker takes the caller's
+                self._executor = ThreadPoolExecutor(1, thread_name_prefix="hoitrack-ahead",
+                                                    initializer=numba.set_num_threads, initargs=(threads,))
+            self._pending = (following, self._executor.submit(self._prepare, following))
+        return inputs
+
+    def close(self) -> None:
+        """Stop the worker: a frame asked for ahead is dropped (its work, not its data: nothing of
+        it was written)."""
+        self._pending = None
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
+
+
+def _overlap_is_safe() -> bool:
+    """Whether a worker thread may call the compiled kernels while the main thread does: more than
+    one numba thread (one means one core), and a thread-safe threading layer."""
+    if numba.get_num_threads() < 2:
+        return False
+    try:
+        return numba.threading_layer() in ("omp", "tbb")
+    except ValueError:  # no parallel call made yet: the layer is unknown
+        return False
+
+
 class _Session:
     """The filters of one run, stepped frame by frame."""
 
-    def __init__(self, plan: RunPlan) -> None:
+    def __init__(self, plan: RunPlan, *, lookahead: bool = True) -> None:
         self.plan = plan
+        self.ahead = _FramesAhead(self.prepare, lookahead)
         capture = plan.capture
         self.cameras = [capture.camera(v) for v in plan.views]
         self.object_cameras = [capture.camera(v) for v in plan.object_views]
@@ -715,23 +815,37 @@ class _Session:
                                                     plan.stick_length, plan.stick_radius)
         return np.where(distance[0] < plan.config.contact.threshold_mm, coordinate[0], np.nan)
 
-    def track(self, frame: int) -> tuple[FrameRecord, dict[str, np.ndarray], dict[str, Any]]:
-        """One frame of every filter: the results row, the state to save, the progress report."""
-        plan, capture, seed = self.plan, self.plan.capture, self.plan.config.seed
-        state: dict[str, np.ndarray] = {}
-        stick = None
-        object_fields: dict[str, Any] = {}
+    def prepare(self, frame: int) -> _FrameInputs:
+        """The frame's object filter step and every view's silhouette: all of a frame that does
+        not depend on the human filters (so :class:`_FramesAhead` may run it a frame early)."""
+        plan, capture = self.plan, self.plan.capture
+        stick, object_fields, object_state = None, {}, {}
         if self.object is not None:
             level = plan.config.object.pyramid_level
             observed = [observed_mask(capture.object_mask(v, frame), level) for v in plan.object_views]
-            result = self.object.step(observed, np.random.default_rng([seed, frame, STREAM_OBJECT]))
+            result = self.object.step(observed, np.random.default_rng([plan.config.seed, frame, STREAM_OBJECT]))
             stick = result.matrix
             object_fields = {"object_pose": result.pose, "object_matrix": result.matrix,
                              "object_ess": result.ess, "object_error": result.error}
-            state.update({f"object.{k}": v for k, v in self.object.state().items()})
+            object_state = {f"object.{k}": np.array(v) for k, v in self.object.state().items()}
         level = plan.config.human.pyramid_level
         silhouettes = {v: observed_mask(capture.silhouette(v, frame), level if v in plan.human_views else 0)
                        for v in plan.views}
+        return _FrameInputs(object_fields, stick, object_state, silhouettes)
+
+    def close(self) -> None:
+        """Stop the lookahead's worker (the run is over or interrupted)."""
+        self.ahead.close()
+
+    def track(self, frame: int, following: int | None = None
+              ) -> tuple[FrameRecord, dict[str, np.ndarray], dict[str, Any]]:
+        """One frame of every filter: the results row, the state to save, the progress report.
+
+        ``following``: the frame tracked next, if any, whose object filter may start now."""
+        plan, seed = self.plan, self.plan.config.seed
+        inputs = self.ahead.inputs(frame, following)
+        stick, silhouettes = inputs.stick, inputs.silhouettes
+        state: dict[str, np.ndarray] = dict(inputs.object_state)
         human_observed = [silhouettes[v] for v in plan.human_views]
         all_observed = [m.level(0) if isinstance(m, MaskPyramid) else m for m in silhouettes.values()]
         records = {}
@@ -749,7 +863,7 @@ class _Session:
             "contact_prob": main.contact_prob,
             "status": int(main.status),
         }
-        return FrameRecord(frame=frame, runs=records, **object_fields), state, report
+        return FrameRecord(frame=frame, runs=records, **inputs.object_fields), state, report
 
     def _checked(self, run: str, frame: int, estimate: HumanFrame, record: RunRecord, stick: np.ndarray | None,
                  human_observed: list[ObservedMask], all_observed: list[ObservedMask]) -> RunRecord:
@@ -866,7 +980,11 @@ class _HandSession:
             raise ResultsFileError(f"{plan.output}: the saved filter state does not fit this run ({exc}); "
                                    "use --overwrite to start again") from None
 
-    def track(self, frame: int) -> tuple[FrameRecord, dict[str, np.ndarray], dict[str, Any]]:
+    def close(self) -> None:
+        """Nothing to stop: the hand filter runs frame after frame on the caller's thread."""
+
+    def track(self, frame: int, following: int | None = None  # noqa: ARG002 - no lookahead for a hand
+              ) -> tuple[FrameRecord, dict[str, np.ndarray], dict[str, Any]]:
         plan, capture = self.plan, self.plan.capture
         masks = {v: capture.silhouette(v, frame) for v in plan.views}
         estimate = self.filter.step(masks[self.view], np.random.default_rng([plan.config.seed, frame, STREAM_HUMAN]),

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
@@ -46,14 +47,17 @@ def test_bench_track_prints_frames_per_second():
         capture_output=True, text=True, timeout=600, check=True,
     )
     figures = _figures(result.stdout)
-    for name in ("track_frames_per_s", "compare_frames_per_s", "single_thread_frames_per_s",
-                 "ratio_vs_single_thread", "parallel_efficiency", "track.object_s_per_frame",
-                 "track.human_s_per_frame", "track.kernel_human_s_per_frame", "track.human_overhead_ratio"):
+    for name in ("track_frames_per_s", "sequential_frames_per_s", "lookahead_gain", "compare_frames_per_s",
+                 "single_thread_frames_per_s", "ratio_vs_single_thread", "parallel_efficiency",
+                 "sequential.object_s_per_frame", "sequential.human_s_per_frame",
+                 "sequential.kernel_human_s_per_frame", "sequential.human_overhead_ratio"):
         assert figures[name] > 0, name
     # The stage breakdown nests: the kernel's share of the human stage is inside it, and the
     # human filter makes the paper's 100 x 10 evaluations (plus the estimate's own) a frame.
-    assert figures["track.kernel_human_s_per_frame"] < figures["track.human_s_per_frame"]
-    assert figures["track.human_evaluations_per_frame"] >= 1000
+    assert figures["sequential.kernel_human_s_per_frame"] < figures["sequential.human_s_per_frame"]
+    assert figures["sequential.human_evaluations_per_frame"] >= 1000
+    assert figures["lookahead_gain"] == pytest.approx(
+        figures["track_frames_per_s"] / figures["sequential_frames_per_s"], rel=2e-3)
 
 
 def test_context_ceiling_replaces_exactly_the_groups_context_can_reach():
