@@ -236,7 +236,8 @@ def main() -> None:
 
     fps = {name: 1.0 / statistics.median(values) for name, values in per_frame.items()}
     ratio = fps["track"] / fps["single_thread"]
-    env = {k: os.environ.get(k) for k in ("NUMBA_THREADING_LAYER", "OMP_WAIT_POLICY", "NUMBA_NUM_THREADS")}
+    env = {k: os.environ.get(k) for k in ("NUMBA_THREADING_LAYER", "OMP_WAIT_POLICY", "NUMBA_NUM_THREADS",
+                                          "OPENBLAS_NUM_THREADS")}
     print(f"# {platform.processor() or platform.machine()}, numba {numba.__version__}, layer "
           f"{numba.threading_layer()}, threads {args.threads}, env {env} (set by the policy: {THREAD_POLICY}); "
           f"{'main-thread CPU' if args.cpu else 'wall'} time; "

@@ -1,5 +1,6 @@
-"""The command's threading policy (hoitrack_cli/core/threads.py): passive OpenMP workers by default,
-the user's environment kept, in effect before numba's first parallel region."""
+"""The command's threading policy (hoitrack_cli/core/threads.py): passive OpenMP workers and a
+one-thread BLAS by default, the user's environment kept, in effect before numba's first parallel
+region and before NumPy loads its BLAS."""
 
 from __future__ import annotations
 
@@ -13,22 +14,56 @@ import pytest
 from hoitrack_cli.core.threads import apply_thread_policy, thread_environment
 
 
-def test_default_is_a_passive_wait_policy():
-    assert thread_environment({}) == {"OMP_WAIT_POLICY": "PASSIVE"}
+BLAS_ONE = {"OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def test_default_is_a_passive_wait_policy_and_one_blas_thread():
+    assert thread_environment({}) == {"OMP_WAIT_POLICY": "PASSIVE", **BLAS_ONE}
 
 
 @pytest.mark.parametrize("value", ["active", "PASSIVE", ""])
 def test_the_users_wait_policy_is_kept(value):
-    assert thread_environment({"OMP_WAIT_POLICY": value}) == {}
-    environ = {"OMP_WAIT_POLICY": value, "NUMBA_NUM_THREADS": "1"}
+    assert thread_environment({"OMP_WAIT_POLICY": value}) == BLAS_ONE
+    environ = {"OMP_WAIT_POLICY": value, "NUMBA_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "4", "MKL_NUM_THREADS": ""}
+    before = dict(environ)
     assert apply_thread_policy(environ) == {}
-    assert environ == {"OMP_WAIT_POLICY": value, "NUMBA_NUM_THREADS": "1"}
+    assert environ == before
 
 
 def test_numba_settings_are_never_touched():
     environ = {"NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "3"}
-    assert apply_thread_policy(environ) == {"OMP_WAIT_POLICY": "PASSIVE"}
-    assert environ == {"NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "3", "OMP_WAIT_POLICY": "PASSIVE"}
+    assert apply_thread_policy(environ) == {"OMP_WAIT_POLICY": "PASSIVE", **BLAS_ONE}
+    assert environ == {"NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "3", "OMP_WAIT_POLICY": "PASSIVE",
+                       **BLAS_ONE}
+
+
+# NumPy's OpenBLAS (the scipy-openblas of the PyPI wheels) asked for its thread count after the
+# CLI's entry module and then NumPy were imported, as `hoitrack` imports them.
+_BLAS_SCRIPT = textwrap.dedent("""
+    import ctypes, glob, os, sys
+    import hoitrack_cli.cli.app
+    import numpy
+    libs = glob.glob(os.path.join(os.path.dirname(numpy.__file__) + ".libs", "libscipy_openblas*.so*"))
+    if not libs:
+        sys.exit(3)
+    blas = ctypes.CDLL(libs[0])
+    for name in ("scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads"):
+        if hasattr(blas, name):
+            print(getattr(blas, name)())
+            sys.exit(0)
+    sys.exit(3)
+""")
+
+
+def test_the_cli_runs_numpys_openblas_on_one_thread():
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                                                           "OMP_NUM_THREADS")}
+    done = subprocess.run([sys.executable, "-c", _BLAS_SCRIPT], env=env, capture_output=True, text=True, timeout=300,
+                          check=False)
+    if done.returncode == 3:
+        pytest.skip("this NumPy has no scipy-openblas library to ask (another BLAS build)")
+    assert done.returncode == 0, done.stderr
+    assert int(done.stdout) == 1
 
 
 # A parallel region after importing the CLI's entry module, as `hoitrack track` runs one.

@@ -15,6 +15,14 @@ The policy (:func:`thread_environment`), applied only to variables the user has 
 
 - ``OMP_WAIT_POLICY=PASSIVE``: read by the OpenMP runtime (GNU's or Intel's) when it loads, i.e.
   at numba's first parallel call with the ``omp`` layer; the other layers ignore it.
+- ``OPENBLAS_NUM_THREADS=1`` and ``MKL_NUM_THREADS=1``: NumPy's BLAS on one thread, read when
+  NumPy loads (the CLI applies the policy before it imports NumPy). hoitrack's matrices are
+  small (the largest, the 8-view refinement's Jacobian, is 2304 x 40), its parallel work is
+  numba's kernel and the next frame's object filter (``pipeline._FramesAhead``), and OpenBLAS's
+  own threads spin after each call like OpenMP's: measured on the 2-core VM (2026-12-18), one
+  Levenberg-Marquardt step's ``J^T J`` and solve took a median 8.4 ms with OpenBLAS's default two
+  threads and 1.8 ms on one, and the 8-view ``walk_stick_rig.yaml`` ran at 1.4 frames/s against
+  3.4-4.4 with one BLAS thread, alternating runs at a load average of 2.3-2.8.
 
 The threading layer and the thread count stay numba's (``NUMBA_THREADING_LAYER``,
 ``NUMBA_NUM_THREADS``, ``hoitrack track --threads``): a user's setting always wins.
@@ -28,7 +36,11 @@ import os
 from collections.abc import Mapping, MutableMapping
 
 # The defaults, applied where the environment does not name the variable.
-THREAD_DEFAULTS: tuple[tuple[str, str], ...] = (("OMP_WAIT_POLICY", "PASSIVE"),)
+THREAD_DEFAULTS: tuple[tuple[str, str], ...] = (
+    ("OMP_WAIT_POLICY", "PASSIVE"),
+    ("OPENBLAS_NUM_THREADS", "1"),
+    ("MKL_NUM_THREADS", "1"),
+)
 
 
 def thread_environment(environ: Mapping[str, str]) -> dict[str, str]:
@@ -52,7 +64,7 @@ def thread_environment(environ: Mapping[str, str]) -> dict[str, str]:
 def apply_thread_policy(environ: MutableMapping[str, str] | None = None) -> dict[str, str]:
     """Set :func:`thread_environment`'s defaults in ``environ`` (default ``os.environ``).
 
-    Call before numba's first parallel call (the CLI does at start-up); child processes
+    Call before NumPy is imported and numba's first parallel call (the CLI does at start-up); child processes
     (``hoitrack batch``'s spawned workers) inherit the variables. Returns what was set.
     """
     environ = os.environ if environ is None else environ
