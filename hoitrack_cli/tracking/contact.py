@@ -83,7 +83,11 @@ Choices where the paper is vague (Section 4.2)
   and a status for a frame where the bound was hit and, if it chooses, give those particles zero
   weight.
 
-Pure array code; shapes: P particles (batch), R rendered body parts.
+Pure array code; shapes: P particles (batch), R rendered body parts. The proposal's constraint
+tests and the projection's normal equations run compiled (:mod:`hoitrack_cli.tracking.contact_kernel`),
+with the same arithmetic as the NumPy forms they replaced (bit for bit with this NumPy); the NumPy
+functions here (:func:`hand_stick_distances`, :func:`contact_errors`, :func:`stick_body_clearance`)
+stay their reference in the tests.
 """
 
 from __future__ import annotations
@@ -92,8 +96,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..models.kinematic import KinematicModel, chain_kinematics, forward_kinematics
+from ..models.kinematic import KinematicModel, forward_kinematics
 from .apf import diffuse
+from .contact_kernel import chain_arrays, constraint_tests, reach_normal_equations
 
 HANDS = ("l", "r")
 
@@ -113,6 +118,25 @@ def palm_geometry(model: KinematicModel, side: str) -> tuple[int, int, np.ndarra
     if norm == 0:
         raise ValueError(f"site {side}_palm of model {model.name!r} has no offset from the hand axis")
     return int(model.site_segments[site]), model.n_segments + site, offset / norm
+
+
+def palm_arrays(model: KinematicModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both palms' geometry as arrays for the compiled tests (:mod:`.contact_kernel`).
+
+    Returns
+    -------
+    segments : ndarray of int, shape (2,)
+        Left, right hand segment (the palm site's segment).
+    sites : ndarray of shape (2, 3)
+        The palm sites in their segments' frames, mm.
+    normals : ndarray of shape (2, 3)
+        The unit palm normals (hand frame), :func:`palm_geometry`'s.
+    """
+    geometry = [palm_geometry(model, side) for side in HANDS]
+    segments = np.array([segment for segment, _, _ in geometry], dtype=np.int64)
+    sites = np.array([model.site_positions[row - model.n_segments] for _, row, _ in geometry], dtype=np.float64)
+    normals = np.array([normal for _, _, normal in geometry], dtype=np.float64)
+    return segments, sites, normals
 
 
 def hand_contact_points(model: KinematicModel, transforms: np.ndarray, side: str, stick_radius: float):
@@ -586,6 +610,7 @@ class ConstrainedProposal:
         self._parts = rendered
         self._cones = model.cones[rendered]
         self._hand_columns = np.array([list(rendered).index(model.segment_index(f"{s}_hand")) for s in HANDS])
+        self._palms = palm_arrays(model) if self.object_context else None
         self.stick_matrix = None
         self.stats = RejectionStats()
         self.start_frame(stick_matrix)
@@ -709,25 +734,17 @@ class ConstrainedProposal:
         return out, int(flip.sum())
 
     def _test(self, body, previous, held, layer):
-        """Contact states of the draws and their constraint tests, with the violation score (mm)."""
+        """Contact states of the draws and their constraint tests, with the violation score (mm).
+
+        One compiled pass per call (:func:`hoitrack_cli.tracking.contact_kernel.constraint_tests`):
+        the capture of Eq. 4 at layer 0 (:func:`hand_stick_distances`), the Eq. 6 errors
+        (:func:`contact_errors`) and the clearance of every rendered part but the hands in contact
+        (:func:`stick_body_clearance`), with those functions' semantics; they are its reference.
+        """
         transforms = forward_kinematics(self.model, body)
-        matrices = np.broadcast_to(self.stick_matrix, (body.shape[0], 4, 4))
-        if layer == 0:
-            distance, coordinate = hand_stick_distances(self.model, transforms, matrices, self.stick_length,
-                                                        self.stick_radius)
-            contact = _capture(previous, held, distance, coordinate, self.threshold_mm, self.stick_length / 2.0)
-        else:
-            contact = held
-        errors = _contact_errors(self.model, transforms, contact, matrices, self.stick_radius)
-        excess = np.where(np.isnan(errors), -np.inf, errors - self.threshold_mm)
-        ok_contact = (excess < 0.0).all(axis=1)
-        clearance = stick_body_clearance(transforms[:, self._parts], self._cones, matrices, self.stick_length,
-                                         self.stick_radius)
-        clearance[:, self._hand_columns] = np.where(np.isnan(contact), clearance[:, self._hand_columns], np.inf)
-        deficit = -self.tolerance_mm - clearance.min(axis=1)
-        ok_clear = deficit <= 0.0
-        score = np.maximum(excess, 0.0).sum(axis=1) + np.maximum(deficit, 0.0)
-        return contact, ok_contact, ok_clear, score
+        return constraint_tests(transforms, self.stick_matrix, previous, held, layer == 0, self.threshold_mm,
+                                self.stick_length / 2.0, self.stick_radius, self.tolerance_mm, self._palms,
+                                self._parts, self._cones, self._hand_columns)
 
 
 def constrained_proposal(
@@ -864,22 +881,20 @@ def project_onto_contacts(
 
 
 def _reach(model, poses, dofs, held, targets, stick_radius, limits, scale, iterations) -> np.ndarray:
-    """Damped Gauss-Newton in whitened ``dofs`` so the held hands' contact points reach (N, 2, 3)."""
-    n, k, eps = poses.shape[0], dofs.size, 1e-4
+    """Damped Gauss-Newton in whitened ``dofs`` so the held hands' contact points reach (N, 2, 3).
+
+    Each iteration's normal equations (probes, chain kinematics, Jacobian) are compiled
+    (:func:`hoitrack_cli.tracking.contact_kernel.reach_normal_equations`); the solve stays
+    ``np.linalg.solve``, so the steps are those of the NumPy form bit for bit.
+    """
+    eps = 1e-4
     hands = [palm_geometry(model, side)[0] for side in HANDS]
+    palms, kinematics = palm_arrays(model), chain_arrays(model, hands)
     low, high = limits[dofs, 0], limits[dofs, 1]
-    weight = held[:, :, None].astype(np.float64)  # free hands' residuals do not count
     for _ in range(iterations):
-        probes = np.repeat(poses[:, None], k + 1, axis=1)  # (N, k + 1, D): the pose, then one probe per DOF
-        probes[:, np.arange(1, k + 1), dofs] += eps * scale
-        # only the hands' chains: the hand points need nothing else (bit-identical to the full FK)
-        transforms = chain_kinematics(model, probes.reshape(-1, poses.shape[1]), hands)
-        points = np.stack([hand_contact_points(model, transforms, side, stick_radius)[0] for side in HANDS], axis=1)
-        points = points.reshape(n, k + 1, 2, 3) * weight[:, None]
-        residual = (points[:, 0] - targets * weight).reshape(n, 6)
-        jac = ((points[:, 1:] - points[:, :1]) / eps).reshape(n, k, 6).transpose(0, 2, 1)  # (N, 6, k), whitened
-        normal = np.einsum("nik,nil->nkl", jac, jac) + PROJECTION_DAMPING * np.eye(k)
-        step = np.linalg.solve(normal, -np.einsum("nik,ni->nk", jac, residual)[..., None])[..., 0]
+        normal, rhs = reach_normal_equations(poses, dofs, held, targets, stick_radius, scale, eps, PROJECTION_DAMPING,
+                                             palms, kinematics)
+        step = np.linalg.solve(normal, rhs[..., None])[..., 0]
         poses = poses.copy()
         poses[:, dofs] = np.clip(poses[:, dofs] + step * scale, low, high)
     return poses
