@@ -80,7 +80,17 @@ Conventions and choices
 - Every random function takes ``rng: numpy.random.Generator``; the engine has no global state and
   a run is reproducible from the generator's seed.
 
-Shapes: P particles, D state dimension, A layers. Pure numpy; no file I/O.
+Compiled kernels
+----------------
+The Deutscher-Reid bisection (about 45 survival-curve evaluations a layer), Eq. 2's diffusion with
+its reflection and the limit checks run as numba kernels (``cache=True``, no ``fastmath``, one
+thread). They reproduce NumPy's arithmetic operation by operation: the survival curve's sums are
+NumPy's pairwise summation (:func:`_pairwise_sum`), its ``exp`` is the C library's, which NumPy's
+float64 ``exp`` gives on CPUs without AVX-512 (where NumPy uses its own SIMD ``exp`` the two may
+differ in the last ulp, and beta by round-off), and the random draws stay NumPy's, made in Python in the
+same order and shapes as before.
+
+Shapes: P particles, D state dimension, A layers. NumPy and numba; no file I/O.
 """
 
 from __future__ import annotations
@@ -91,6 +101,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 
 RESAMPLERS = ("systematic", "multinomial", "residual")
 # Errors 1 - IoU lie in [0, 1]: beta = 1e6 resolves differences of ~1e-6. The cap only binds when
@@ -190,7 +201,8 @@ def beta_for_survival(errors: np.ndarray, target: float, beta_max: float = DEFAU
 
     The survival rate is continuous and non-increasing in beta (its log has derivative
     ``2 (E_{2 beta}[e] - E_beta[e]) <= 0``, the tilted mean of e falling as beta grows), so the
-    root is found by doubling then bisection, to a relative precision of about 1e-12 in beta.
+    root is found by doubling then bisection, to a relative precision of about 1e-12 in beta
+    (one compiled call, :func:`_beta_kernel`).
 
     Parameters
     ----------
@@ -213,56 +225,151 @@ def beta_for_survival(errors: np.ndarray, target: float, beta_max: float = DEFAU
         raise ValueError(f"target survival rate must be in (0, 1], got {target!r}")
     if not (beta_max > 0 and math.isfinite(beta_max)):
         raise ValueError(f"beta_max must be positive and finite, got {beta_max!r}")
-    finite = errors[np.isfinite(errors)]
-    if finite.size == 0 or np.ptp(finite) == 0 or finite.size / errors.size <= target:
+    count, smallest, largest = _finite_range(errors)
+    if count == 0 or largest == smallest or count / errors.size <= target:
         return 0.0
-    survival = _SurvivalCurve(errors)
-    if survival(beta_max) > target:
-        return float(beta_max)
-    low, high = 0.0, min(1.0 / np.ptp(finite), beta_max)
-    while survival(high) > target:  # terminates: survival(beta_max) <= target
+    return float(_beta_kernel(errors, float(target), float(beta_max), smallest, largest - smallest))
+
+
+class _SurvivalCurve:
+    """The survival rate of one checked error vector (P,) as a function of beta >= 0: the
+    compiled :func:`_survival_kernel` with its scratch buffer built once (what the bisection of
+    :func:`_beta_kernel` evaluates; kept callable for the tests that hold it against the plain
+    NumPy weights)."""
+
+    def __init__(self, errors: np.ndarray) -> None:
+        self.errors = errors
+        self.count, self.smallest, _ = _finite_range(errors)
+        self._buffer = np.empty(errors.shape)
+
+    def __call__(self, beta: float) -> float:
+        if self.count == 0:
+            return 1.0  # every weight zero: normalise_log_weights' uniform weights, ESS = P
+        return float(_survival_kernel(self.errors, float(beta), self.smallest, self._buffer))
+
+
+@njit(cache=True, nogil=True)
+def _finite_range(errors: np.ndarray) -> tuple[int, float, float]:
+    """Count, minimum and maximum of the finite entries of checked errors (P,) (no NaN, no -inf);
+    ``(0, inf, -inf)`` when none is finite."""
+    count, smallest, largest = 0, np.inf, -np.inf
+    for e in errors:
+        if e != np.inf:
+            count += 1
+            smallest = min(smallest, e)
+            largest = max(largest, e)
+    return count, smallest, largest
+
+
+@njit(cache=True, nogil=True)
+def _pairwise_block(values: np.ndarray, start: int, count: int) -> float:
+    """NumPy's pairwise summation of ``values[start:start + count]`` for count <= 128: a plain
+    loop below 8 terms, else 8 accumulators combined as a tree, then the remainder."""
+    if count < 8:
+        total = 0.0
+        for i in range(start, start + count):
+            total += values[i]
+        return total
+    r0, r1, r2, r3 = values[start], values[start + 1], values[start + 2], values[start + 3]
+    r4, r5, r6, r7 = values[start + 4], values[start + 5], values[start + 6], values[start + 7]
+    i = start + 8
+    block_end = start + count - count % 8
+    while i < block_end:
+        r0 += values[i]
+        r1 += values[i + 1]
+        r2 += values[i + 2]
+        r3 += values[i + 3]
+        r4 += values[i + 4]
+        r5 += values[i + 5]
+        r6 += values[i + 6]
+        r7 += values[i + 7]
+        i += 8
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < start + count:
+        total += values[i]
+        i += 1
+    return total
+
+
+@njit(cache=True, nogil=True)
+def _pairwise_sum(values: np.ndarray) -> float:
+    """``values.sum()`` by NumPy's own pairwise summation, so the compiled survival curve rounds
+    as NumPy's does: blocks of up to 128 terms (:func:`_pairwise_block`), longer ranges split in
+    two at a multiple of 8 and the halves' sums added. NumPy recurses; this walks the same tree
+    with a stack (numba's recursion crashed when called from another kernel). values: (N,)."""
+    if values.size <= 128:
+        return _pairwise_block(values, 0, values.size)
+    starts = np.empty(128, np.int64)  # pending ranges; the tree's depth is log2(N / 128) + 1
+    counts = np.empty(128, np.int64)
+    split = np.empty(128, np.bool_)  # True: both halves are summed, add them
+    sums = np.empty(128)  # sums of the finished ranges
+    starts[0], counts[0], split[0] = 0, values.size, False
+    pending, done = 1, 0
+    while pending:
+        pending -= 1
+        start, count = starts[pending], counts[pending]
+        if split[pending]:
+            done -= 1
+            sums[done - 1] = sums[done - 1] + sums[done]
+        elif count <= 128:
+            sums[done] = _pairwise_block(values, start, count)
+            done += 1
+        else:
+            half = count // 2
+            half -= half % 8
+            split[pending] = True  # revisited after both halves
+            starts[pending + 1], counts[pending + 1], split[pending + 1] = start + half, count - half, False
+            starts[pending + 2], counts[pending + 2], split[pending + 2] = start, half, False
+            pending += 3
+    return sums[0]
+
+
+@njit(cache=True, nogil=True)
+def _survival_kernel(errors: np.ndarray, beta: float, smallest: float, buffer: np.ndarray) -> float:
+    """``ESS / P`` of the weights ``exp(-beta * e)``, as the NumPy pipeline computes it.
+
+    Eq. 3's log-weights ``-beta * e`` (-inf for +inf errors) shifted by their maximum
+    ``-beta * min e`` (exact: rounding is monotone), as :func:`normalise_log_weights`; normalised,
+    then normalised once more as :func:`effective_sample_size` does, then ``1 / sum w**2 / P``.
+
+    errors : (P,) checked, at least one finite; smallest : their finite minimum; buffer : (P,)
+    scratch.
+    """
+    n = errors.size
+    scale = -beta
+    peak = scale * smallest
+    for i in range(n):
+        e = errors[i]
+        buffer[i] = 0.0 if e == np.inf else math.exp(scale * e - peak)
+    total = _pairwise_sum(buffer)
+    for i in range(n):
+        buffer[i] = buffer[i] / total
+    total = _pairwise_sum(buffer)
+    for i in range(n):
+        weight = buffer[i] / total
+        buffer[i] = weight * weight
+    return 1.0 / _pairwise_sum(buffer) / n
+
+
+@njit(cache=True, nogil=True)
+def _beta_kernel(errors: np.ndarray, target: float, beta_max: float, smallest: float, spread: float) -> float:
+    """The doubling and bisection of :func:`beta_for_survival` on checked errors (P,) whose finite
+    entries (more than ``target * P`` of them) span ``spread > 0`` from ``smallest``."""
+    buffer = np.empty(errors.size)
+    if _survival_kernel(errors, beta_max, smallest, buffer) > target:
+        return beta_max
+    low, high = 0.0, min(1.0 / spread, beta_max)
+    while _survival_kernel(errors, high, smallest, buffer) > target:  # terminates: survival(beta_max) <= target
         low, high = high, min(2.0 * high, beta_max)
     for _ in range(_BISECTION_STEPS):
         middle = 0.5 * (low + high)
         if middle <= low or middle >= high or high - low <= 1e-12 * high:
             break
-        if survival(middle) > target:
+        if _survival_kernel(errors, middle, smallest, buffer) > target:
             low = middle
         else:
             high = middle
-    return float(0.5 * (low + high))
-
-
-class _SurvivalCurve:
-    """The survival rate of one checked error vector as a function of beta >= 0: Eq. 3's
-    log-weights (:func:`_log_weights`), normalised by log-sum-exp as in
-    :func:`normalise_log_weights`, then ``ESS / P`` as in :func:`effective_sample_size` (which
-    normalises once more). Built once per bisection, so its ~50 evaluations do not re-validate
-    the errors and weights at every step."""
-
-    def __init__(self, errors: np.ndarray) -> None:
-        self.errors = errors
-        self.finite = np.isfinite(errors)
-        self.finite_errors = errors[self.finite]
-        self.all_finite = self.finite_errors.size == errors.size
-        self.smallest = float(self.finite_errors.min()) if self.finite_errors.size else np.inf
-        self._buffer = np.empty(errors.shape)
-
-    def __call__(self, beta: float) -> float:
-        if self.finite_errors.size == 0:
-            return 1.0  # every weight zero: normalise_log_weights' uniform weights, ESS = P
-        if not self.all_finite:
-            log_weights = np.full(self.errors.shape, -np.inf)
-            log_weights[self.finite] = -float(beta) * self.finite_errors
-            weights = np.exp(log_weights - log_weights.max())
-        else:  # the same numbers with fewer temporaries (the bisection calls this ~45 times)
-            weights = np.multiply(self.errors, -float(beta), out=self._buffer)
-            # max of -beta * e is -beta * min e exactly: rounding is monotone
-            np.subtract(weights, -float(beta) * self.smallest, out=weights)
-            np.exp(weights, out=weights)
-        np.divide(weights, weights.sum(), out=weights)
-        np.divide(weights, weights.sum(), out=weights)  # effective_sample_size normalises again: so do we
-        return float(1.0 / np.multiply(weights, weights, out=weights).sum()) / self.errors.size
+    return 0.5 * (low + high)
 
 
 # --------------------------------------------------------------------------------------------
@@ -388,9 +495,35 @@ def _inverse_cdf(weights: np.ndarray, positions: np.ndarray) -> np.ndarray:
     sum -- which round-off leaves a little short of 1, while a position may round up to 1 -- are
     clipped to the last positive weight instead of giving index P or a trailing zero weight.
     """
-    last = int(np.flatnonzero(weights > 0)[-1])
-    indices = np.searchsorted(np.cumsum(weights), positions, side="right")
-    return np.minimum(indices, last).astype(np.intp)
+    return _inverse_cdf_kernel(weights, np.asarray(positions, dtype=np.float64))
+
+
+@njit(cache=True, nogil=True)
+def _inverse_cdf_kernel(weights: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """:func:`_inverse_cdf` compiled: NumPy's sequential ``cumsum``, ``searchsorted(side="right")``
+    by bisection (the first ``i`` with ``cdf[i] > u``), clipped to the last positive weight.
+    weights : (P,) normalised; positions : (M,). Returns indices (M,) of dtype intp."""
+    n = weights.size
+    last = n - 1
+    while weights[last] <= 0:  # a positive weight exists: the weights sum to 1
+        last -= 1
+    cdf = np.empty(n)
+    total = 0.0
+    for i in range(n):
+        total += weights[i]
+        cdf[i] = total
+    indices = np.empty(positions.size, np.intp)
+    for k in range(positions.size):
+        u = positions[k]
+        low, high = 0, n
+        while low < high:
+            middle = (low + high) // 2
+            if cdf[middle] <= u:
+                low = middle + 1
+            else:
+                high = middle
+        indices[k] = min(low, last)
+    return indices
 
 
 # --------------------------------------------------------------------------------------------
@@ -423,14 +556,73 @@ def diffuse(
     """
     particles = _check_particles(particles)
     std = _check_std(std, particles.shape[1])
-    noise = rng.standard_normal(particles.shape) * std
-    moved = std > 0
-    out = particles.copy()
-    out[:, moved] += noise[:, moved]
     if limits is not None:
         limits = _check_limits(limits, particles.shape[1])
-        out[:, moved] = reflect_into_limits(out[:, moved], limits[moved])
+    return _diffuse_checked(particles, std, rng, limits)
+
+
+def _diffuse_checked(particles: np.ndarray, std: np.ndarray, rng: np.random.Generator,
+                     limits: np.ndarray | None) -> np.ndarray:
+    """:func:`diffuse` on arguments already checked (float64 particles (P, D) without +-inf, std
+    (D,) finite and >= 0, limits (D, 2) checked or None): :func:`anneal`'s loop, whose inputs
+    were checked once per frame and whose particles come from this function or a resampler."""
+    noise = rng.standard_normal(particles.shape)
+    out = np.empty(particles.shape)
+    if limits is None:
+        _diffuse_kernel(particles, noise, std, _NO_LIMITS, False, out)
+    else:
+        _diffuse_kernel(particles, noise, std, limits, True, out)
     return out
+
+
+# Placeholder for the kernels' limits argument when there are none (never read).
+_NO_LIMITS = np.zeros((0, 2))
+
+
+@njit(cache=True, nogil=True)
+def _diffuse_kernel(particles, noise, std, limits, limited, out) -> None:
+    """``out = particles + noise * std`` in the columns with std > 0 (others copied exactly),
+    reflected into ``limits`` (D, 2) when ``limited``: NumPy's operations entry by entry.
+    particles, noise, out : (P, D); std : (D,)."""
+    n, dim = particles.shape
+    for i in range(n):
+        for j in range(dim):
+            value = particles[i, j]
+            if std[j] > 0:
+                value = value + noise[i, j] * std[j]
+                if limited and (value < limits[j, 0] or value > limits[j, 1]):  # False for NaN
+                    value = _reflected(value, limits[j, 0], limits[j, 1])
+            out[i, j] = value
+
+
+@njit(cache=True, nogil=True)
+def _reflected(far: float, lo: float, hi: float) -> float:
+    """One value beyond ``[lo, hi]`` reflected inside (see :func:`reflect_into_limits`)."""
+    if lo == hi:
+        return lo
+    if math.isfinite(lo) and math.isfinite(hi):
+        width = hi - lo
+        offset = (far - lo) % (2.0 * width)  # Python's (and np.mod's) sign convention: in [0, 2 width)
+        folded = lo + (2.0 * width - offset if offset > width else offset)
+    elif math.isfinite(lo):  # one limit: only its side is outside
+        folded = 2.0 * lo - far
+    else:
+        folded = 2.0 * hi - far
+    # np.clip (round-off of the fold can land an ulp outside), with its NaN and signed-zero rules
+    folded = folded if (math.isnan(folded) or folded > lo) else lo
+    return folded if (math.isnan(folded) or folded < hi) else hi
+
+
+@njit(cache=True, nogil=True)
+def _reflect_kernel(values, limits, out) -> None:
+    """``out`` = values (P, D) with the entries beyond ``limits`` (D, 2) reflected inside."""
+    n, dim = values.shape
+    for i in range(n):
+        for j in range(dim):
+            value = values[i, j]
+            if value < limits[j, 0] or value > limits[j, 1]:
+                value = _reflected(value, limits[j, 0], limits[j, 1])
+            out[i, j] = value
 
 
 def reflect_into_limits(values: np.ndarray, limits: np.ndarray) -> np.ndarray:
@@ -455,23 +647,8 @@ def reflect_into_limits(values: np.ndarray, limits: np.ndarray) -> np.ndarray:
     if values.ndim != 2:
         raise ValueError(f"Invalid values shape {values.shape}: expected (P, D).")
     limits = _check_limits(limits, values.shape[1])
-    low, high = limits[:, 0], limits[:, 1]
-    out = values.copy()
-    outside = (values < low) | (values > high)  # False for NaN
-    if not outside.any():
-        return out
-    # All columns at once, each entry with the arithmetic of its column's kind of limits.
-    rows, cols = np.nonzero(outside)
-    far, lo, hi = values[rows, cols], low[cols], high[cols]
-    both = np.isfinite(lo) & np.isfinite(hi)
-    width = np.where(both & (hi > lo), hi - lo, 1.0)  # 1: a column whose fold is not used
-    offset = np.mod(far - np.where(both, lo, 0.0), 2.0 * width)
-    folded = np.where(
-        lo == hi, lo,
-        np.where(both, lo + np.where(offset > width, 2.0 * width - offset, offset),
-                 np.where(np.isfinite(lo), 2.0 * lo - far, 2.0 * hi - far)),  # one limit: only its side is outside
-    )
-    out[rows, cols] = np.clip(folded, lo, hi)  # round-off of the fold can land an ulp outside
+    out = np.empty(values.shape)
+    _reflect_kernel(values, limits, out)
     return out
 
 
@@ -725,8 +902,8 @@ class _LayerRecord:
 
 
 def _propose(particles, std, rng, layer, limits, propose) -> np.ndarray:
-    if propose is None:
-        return diffuse(particles, std, rng, limits)
+    if propose is None:  # particles, std and limits were checked once per frame by the caller
+        return _diffuse_checked(particles, std, rng, limits)
     proposed = np.asarray(propose(particles, std.copy(), rng, layer), dtype=np.float64)
     if proposed.shape != particles.shape:
         raise ValueError(f"propose returned shape {proposed.shape} at layer {layer}: expected {particles.shape}.")
@@ -775,7 +952,7 @@ def _check_particles(particles: np.ndarray) -> np.ndarray:
     particles = np.asarray(particles, dtype=np.float64)
     if particles.ndim != 2 or particles.shape[0] == 0:
         raise ValueError(f"Invalid particles shape {particles.shape}: expected (P, D) with P >= 1.")
-    if np.isinf(particles).any():
+    if _any_infinite(particles):
         raise ValueError("particles contain +-inf")
     return particles
 
@@ -784,7 +961,7 @@ def _check_std(std: np.ndarray, dim: int) -> np.ndarray:
     std = np.asarray(std, dtype=np.float64)
     if std.shape != (dim,):
         raise ValueError(f"Invalid std shape {std.shape}: expected ({dim},).")
-    if not (np.isfinite(std).all() and (std >= 0).all()):
+    if not _all_finite_non_negative(std):
         raise ValueError(f"std must be finite and >= 0, got {std.tolist()}")
     return std
 
@@ -793,11 +970,44 @@ def _check_limits(limits: np.ndarray, dim: int) -> np.ndarray:
     limits = np.asarray(limits, dtype=np.float64)
     if limits.shape != (dim, 2):
         raise ValueError(f"Invalid limits shape {limits.shape}: expected ({dim}, 2).")
-    if np.isnan(limits).any() or not (limits[:, 0] <= limits[:, 1]).all():
+    problem = _limits_problem(limits)
+    if problem == 1:
         raise ValueError("limits must be [low, high] pairs with low <= high (no NaN)")
-    if np.isposinf(limits[:, 0]).any() or np.isneginf(limits[:, 1]).any():
+    if problem == 2:
         raise ValueError("limits: a lower bound of +inf or an upper bound of -inf leaves no room")
     return limits
+
+
+@njit(cache=True, nogil=True)
+def _any_infinite(values: np.ndarray) -> bool:
+    """``np.isinf(values).any()`` for a float64 array (P, D), in one pass without a temporary."""
+    for row in range(values.shape[0]):
+        for col in range(values.shape[1]):
+            if math.isinf(values[row, col]):
+                return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _all_finite_non_negative(values: np.ndarray) -> bool:
+    """``(np.isfinite(values) & (values >= 0)).all()`` for a float64 array (D,)."""
+    for value in values:
+        if not (math.isfinite(value) and value >= 0):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _limits_problem(limits: np.ndarray) -> int:
+    """What :func:`_check_limits` rejects in limits (D, 2): 1 for NaN or low > high in any row
+    (reported first), else 2 for a lower bound of +inf or an upper bound of -inf, else 0."""
+    for j in range(limits.shape[0]):
+        if not limits[j, 0] <= limits[j, 1]:  # also NaN on either side
+            return 1
+    for j in range(limits.shape[0]):
+        if limits[j, 0] == np.inf or limits[j, 1] == -np.inf:
+            return 2
+    return 0
 
 
 def _check_weights(weights: np.ndarray) -> np.ndarray:
@@ -805,11 +1015,12 @@ def _check_weights(weights: np.ndarray) -> np.ndarray:
     weights = np.asarray(weights, dtype=np.float64)
     if weights.ndim != 1 or weights.size == 0:
         raise ValueError(f"Invalid weights shape {weights.shape}: expected (P,) with P >= 1.")
-    if np.isnan(weights).any():
+    problem = _weights_problem(weights)
+    if problem == 1:
         raise ValueError("weights contain NaN")
-    if np.isinf(weights).any():
+    if problem == 2:
         raise ValueError("weights contain inf")
-    if (weights < 0).any():
+    if problem == 3:
         raise ValueError(f"weights must be non-negative, got a minimum of {weights.min()!r}")
     total = weights.sum()
     if not total > 0:
@@ -821,11 +1032,39 @@ def _check_errors(errors: np.ndarray, what: str) -> np.ndarray:
     errors = np.asarray(errors, dtype=np.float64)
     if errors.ndim != 1 or errors.size == 0:
         raise ValueError(f"Invalid {what} shape {errors.shape}: expected (P,) with P >= 1.")
-    if np.isnan(errors).any():
+    problem = _errors_problem(errors)
+    if problem == 1:
         raise ValueError(f"{what} contain NaN")
-    if np.isneginf(errors).any():
+    if problem == 2:
         raise ValueError(f"{what} contain -inf")
     return errors
+
+
+@njit(cache=True, nogil=True)
+def _weights_problem(weights: np.ndarray) -> int:
+    """What :func:`_check_weights` rejects in weights (P,), in its order: 1 any NaN, else 2 any
+    +-inf, else 3 any negative, else 0."""
+    worst = 0
+    for w in weights:
+        if math.isnan(w):
+            return 1
+        if math.isinf(w):
+            worst = 2
+        elif w < 0 and worst == 0:
+            worst = 3
+    return worst
+
+
+@njit(cache=True, nogil=True)
+def _errors_problem(errors: np.ndarray) -> int:
+    """What :func:`_check_errors` rejects in errors (P,): 1 any NaN, else 2 any -inf, else 0."""
+    worst = 0
+    for e in errors:
+        if math.isnan(e):
+            return 1
+        if e == -np.inf:
+            worst = 2
+    return worst
 
 
 def particle_set_state(particles: np.ndarray, weights: np.ndarray | None) -> dict[str, np.ndarray]:
