@@ -393,6 +393,21 @@ def test_one_call_over_views_equals_the_counts_of_each_views_masks():
     assert area[:, 2].sum() > 0 and area[:, 0].min() > 0  # the wide view sees the subject too
 
 
+def test_observed_prefix_counts_are_each_rows_running_foreground_count():
+    # The row tables the kernel reads: against a plain cumulative sum, for a bool mask, an
+    # 8-bit 0/255 mask and a 0/2 float mask (nonzero is foreground), and the int32 table of a
+    # view 65,536 pixels wide.
+    rng = np.random.default_rng(12)
+    for shape, kind in (((48, 64), bool), ((31, 17), np.uint8), ((7, 65536), np.float64), ((1, 1), bool)):
+        foreground = rng.random(shape) < 0.4
+        mask = foreground if kind is bool else (foreground * (255 if kind is np.uint8 else 2)).astype(kind)
+        prepared = ObservedMask.from_mask(mask)
+        expected = np.concatenate([np.zeros((shape[0], 1), np.int64), np.cumsum(foreground, axis=1)], axis=1)
+        assert prepared.prefix.dtype == (np.int32 if shape[1] >= 65536 else np.uint16)
+        np.testing.assert_array_equal(prepared.prefix, expected)
+        assert prepared.area == foreground.sum()
+
+
 def test_one_call_over_views_checks_every_view():
     rng = np.random.default_rng(9)
     cameras = [subject_camera(rng, (160, 120), "good"), subject_camera(rng, (160, 120), "bad")]

@@ -95,9 +95,23 @@ class ObservedMask:
         # uint16 holds any row count of an image narrower than 65536 pixels and halves the
         # table's size, which keeps more of it in cache during the random row look-ups.
         dtype = np.uint16 if mask.shape[1] < 65536 else np.int32
-        prefix = np.zeros((mask.shape[0], mask.shape[1] + 1), dtype=dtype)
-        np.cumsum(mask.astype(bool), axis=1, dtype=dtype, out=prefix[:, 1:])
+        prefix = np.empty((mask.shape[0], mask.shape[1] + 1), dtype=dtype)
+        # np.cumsum(axis=1, dtype=uint16) took 0.47 ms for a 406x306 mask (16 masks a frame
+        # on walk_stick: 7.5 ms); the compiled loop writes the same integers.
+        _row_prefix_counts(np.ascontiguousarray(mask, dtype=np.bool_), prefix)
         return cls(prefix, int(prefix[:, -1].sum(dtype=np.int64)))
+
+
+@njit(cache=True, nogil=True)
+def _row_prefix_counts(mask: np.ndarray, prefix: np.ndarray) -> None:
+    """``prefix[r, c]`` = foreground pixels of row ``r`` left of column ``c``; mask (H, W) bool,
+    prefix (H, W + 1) integer, written whole."""
+    for r in range(mask.shape[0]):
+        total = 0
+        prefix[r, 0] = 0
+        for c in range(mask.shape[1]):
+            total += mask[r, c]
+            prefix[r, c + 1] = total
 
 
 def camera_vector(camera: Camera) -> np.ndarray:
