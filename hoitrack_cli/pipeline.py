@@ -43,7 +43,8 @@ The next frame's object filter, ahead (``run_plan(lookahead=True)``, the default
 The object filter of frame t+1 needs nothing of frame t's human filter (its particles, its own
 random stream ``[seed, t+1, 0]``, its masks), so while the main thread runs frame t's human
 filter, Eq. 7 and the results row, one worker thread reads frame t+1's masks and runs its object
-filter (:class:`_FramesAhead`). The compiled kernel and the mask decoding release the GIL, so on
+filter, and with them the human views' chamfer maps when ``human.refine`` or the chamfer term
+needs them (:class:`_FramesAhead`). The compiled kernels and the mask decoding release the GIL, so on
 two cores the two overlap. The rows are the same, bit for bit, as without it (tested): the worker
 only ever computes what the main thread would have computed next, and hands over the object
 state of the frame the row belongs to. The worker runs only where it can pay and is safe: more
@@ -97,6 +98,7 @@ from .models.kinematic import KinematicModel, forward_kinematics, joint_position
 from .models.stick import STICK_PARAM_NAMES, stick_model, stick_pose_to_matrix
 from .render.pyramid import MaskPyramid
 from .render.spans import ObservedMask
+from .tracking.chamfer import ChamferView, chamfer_views
 from .tracking.confidence import LossDetector, ratios_names
 from .tracking.contact import hand_stick_distances
 from .tracking.tracker import (
@@ -589,12 +591,16 @@ class _FrameInputs:
     silhouettes : dict of str to ObservedMask or MaskPyramid
         Every view's observed silhouette, by view name (pyramids on the human views when
         ``human.pyramid_level`` asks for them).
+    chamfer : list of ChamferView, or None
+        The human views' chamfer maps when a human filter uses them (the chamfer term or
+        ``human.refine``), else None.
     """
 
     object_fields: dict[str, Any]
     stick: np.ndarray | None
     object_state: dict[str, np.ndarray]
     silhouettes: dict[str, ObservedMask | MaskPyramid]
+    chamfer: list[ChamferView] | None
 
 
 class _FramesAhead:
@@ -831,7 +837,10 @@ class _Session:
         level = plan.config.human.pyramid_level
         silhouettes = {v: observed_mask(capture.silhouette(v, frame), level if v in plan.human_views else 0)
                        for v in plan.views}
-        return _FrameInputs(object_fields, stick, object_state, silhouettes)
+        chamfer = None
+        if any(human.uses_chamfer for human in self.humans.values()):  # one set serves every run
+            chamfer = chamfer_views([_level0(silhouettes[v]) for v in plan.human_views])
+        return _FrameInputs(object_fields, stick, object_state, silhouettes, chamfer)
 
     def close(self) -> None:
         """Stop the lookahead's worker (the run is over or interrupted)."""
@@ -847,11 +856,11 @@ class _Session:
         stick, silhouettes = inputs.stick, inputs.silhouettes
         state: dict[str, np.ndarray] = dict(inputs.object_state)
         human_observed = [silhouettes[v] for v in plan.human_views]
-        all_observed = [m.level(0) if isinstance(m, MaskPyramid) else m for m in silhouettes.values()]
+        all_observed = [_level0(m) for m in silhouettes.values()]
         records = {}
         for run, human in self.humans.items():
             stream = STREAM_HUMAN if run == RUN_MAIN else STREAM_BASELINE
-            estimate = human.step(human_observed, stick, np.random.default_rng([seed, frame, stream]))
+            estimate = human.step(human_observed, stick, np.random.default_rng([seed, frame, stream]), inputs.chamfer)
             records[run] = self._checked(run, frame, estimate, self._run_record(estimate, stick, all_observed),
                                          stick, human_observed, all_observed)
             state.update({f"{run or 'human'}.{k}": v for k, v in human.state().items()})
@@ -999,6 +1008,11 @@ class _HandSession:
         tracking_view = per_view[plan.views.index(self.view)]
         report = {"error": float(tracking_view), "baseline_error": None, "contact_prob": np.zeros(2), "status": 0}
         return FrameRecord(frame=frame, runs={RUN_MAIN: record}), state, report
+
+
+def _level0(observed: ObservedMask | MaskPyramid) -> ObservedMask:
+    """The full-resolution observation."""
+    return observed.level(0) if isinstance(observed, MaskPyramid) else observed
 
 
 def observed_mask(mask: np.ndarray, pyramid_level: int) -> ObservedMask | MaskPyramid:

@@ -36,7 +36,7 @@ def two_threads():
     numba.set_num_threads(before)
 
 
-def _config(tmp_path: Path, capture: Path, n_frames: int = 5, name: str = "run") -> Path:
+def _config(tmp_path: Path, capture: Path, n_frames: int = 5, name: str = "run", **changes) -> Path:
     data = {
         "capture": str(capture),
         "views": {"human": "cam0"},
@@ -46,6 +46,7 @@ def _config(tmp_path: Path, capture: Path, n_frames: int = 5, name: str = "run")
         "output": str(tmp_path / f"{name}.h5"),
         "compare": True,
         "seed": 5,
+        **changes,
     }
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -85,6 +86,35 @@ def test_rows_and_checkpoints_equal_a_run_frame_after_frame(tmp_path, monkeypatc
     a = results_datasets(tmp_path / "sequential.h5", checkpoint=True)
     b = results_datasets(tmp_path / "ahead.h5", checkpoint=True)
     assert set(a) == set(b) and any(name.startswith("checkpoint") for name in a)
+    for name in a:
+        assert a[name].tobytes() == b[name].tobytes(), name
+
+
+def test_the_worker_makes_the_refinements_chamfer_maps_and_the_filter_uses_them(tmp_path, monkeypatch,
+                                                                                 two_threads):
+    # Two human views with refinement: the chamfer maps come with the frame's inputs (made on
+    # the worker from frame 1), the human filter makes none of its own, and the rows are those
+    # of a run frame after frame.
+    from hoitrack_cli.tracking import tracker
+
+    changes = {"views": {"human": ["cam0", "cam2"]}, "compare": False,
+               "human": {"particles": 30, "layers": 3, "refine": {"steps": 2}}}
+    run_plan(plan_run(load_config(_config(tmp_path, SAMPLE / "walk_stick", 4, "sequential", **changes))),
+             lookahead=False)
+    made_by: list[str] = []
+    original = pipeline.chamfer_views
+
+    def chamfer_views(observed, *args):
+        made_by.append(threading.current_thread().name)
+        return original(observed, *args)
+
+    monkeypatch.setattr(pipeline, "chamfer_views", chamfer_views)
+    monkeypatch.setattr(tracker, "chamfer_views", lambda *a: pytest.fail("the filter made its own chamfer maps"))
+    run_plan(plan_run(load_config(_config(tmp_path, SAMPLE / "walk_stick", 4, "ahead", **changes))))
+    _worker_expected()
+    assert len(made_by) == 4 and all(name.startswith("hoitrack-ahead") for name in made_by[1:])
+    a = results_datasets(tmp_path / "sequential.h5", checkpoint=True)
+    b = results_datasets(tmp_path / "ahead.h5", checkpoint=True)
     for name in a:
         assert a[name].tobytes() == b[name].tobytes(), name
 

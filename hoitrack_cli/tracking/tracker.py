@@ -32,7 +32,7 @@ from ..models.stick import STICK_ROLL_INDEX, stick_model, stick_pose_to_matrix
 from ..render.pyramid import MaskPyramid
 from ..render.spans import DEFAULT_RING_POINTS, ObservedMask
 from .apf import AnnealingSchedule, anneal, particle_set_state, restore_particle_set
-from .chamfer import chamfer_terms, chamfer_views
+from .chamfer import ChamferView, chamfer_terms, chamfer_views
 from .contact import (
     DEFAULT_MAX_TRIES,
     FLIP_PROBABILITY,
@@ -394,7 +394,8 @@ def human_error_function(model, camera: Camera | Sequence[Camera], observed: Obs
                          ring_points: int = DEFAULT_RING_POINTS,
                          stick: tuple[np.ndarray, np.ndarray] | None = None,
                          chamfer_weight: float = 0.0, level: int = 0,
-                         floor_weight: float = 0.0) -> Callable[[np.ndarray], np.ndarray]:
+                         floor_weight: float = 0.0,
+                         chamfer: Sequence[ChamferView] | None = None) -> Callable[[np.ndarray], np.ndarray]:
     """Eq. 3's ``1 - IoU`` of the body silhouette in the tracking view, for particles (P, D + 2) -> (P,).
 
     Parameters
@@ -413,6 +414,10 @@ def human_error_function(model, camera: Camera | Sequence[Camera], observed: Obs
     floor_weight : float
         > 0 adds ``floor_weight`` per :data:`FLOOR_MM` the body's lowest point lies below the
         floor (z = 0), after the mean over views.
+    chamfer : sequence of C ChamferView, optional
+        The views' chamfer maps (:func:`~hoitrack_cli.tracking.chamfer.chamfer_views` of the
+        full-resolution ``observed``) when the caller made them already; else made here when
+        ``chamfer_weight > 0``.
     """
     cameras = [camera] if isinstance(camera, Camera) else list(camera)
     masks = _as_list(observed)
@@ -437,7 +442,9 @@ def human_error_function(model, camera: Camera | Sequence[Camera], observed: Obs
             error = error + floor_weight * below / FLOOR_MM
         return error
 
-    views = chamfer_views(_full_resolution(masks)) if chamfer_weight > 0 else None
+    views = None
+    if chamfer_weight > 0:
+        views = chamfer_views(_full_resolution(masks)) if chamfer is None else list(chamfer)
     return errors
 
 
@@ -511,25 +518,37 @@ class HumanFilter:
             return self.settings.particles * self.settings.layers
         return evaluations_per_frame(self.settings.particles, self.partitions)
 
+    @property
+    def uses_chamfer(self) -> bool:
+        """Whether :meth:`step` needs the tracking views' chamfer maps (the chamfer term or the
+        refinement); a caller may then make them beforehand (``step(chamfer=...)``)."""
+        return self.settings.chamfer_weight > 0 or self.settings.refine_steps > 0
+
     def step(self, observed: ObservedMask | Sequence[ObservedMask], stick_matrix: np.ndarray | None,
-             rng: np.random.Generator) -> HumanFrame:
+             rng: np.random.Generator, chamfer: Sequence[ChamferView] | None = None) -> HumanFrame:
         """Anneal one frame against the tracking view's silhouette (one per camera), with this
-        frame's stick transform (4, 4) as context (ignored without object context)."""
+        frame's stick transform (4, 4) as context (ignored without object context).
+
+        ``chamfer``: :func:`~hoitrack_cli.tracking.chamfer.chamfer_views` of the full-resolution
+        ``observed``, when the caller made them already (the pipeline makes them with the frame's
+        other inputs, on its worker thread); None: made here when :attr:`uses_chamfer`."""
         settings = self.settings
         stick = stick_matrix if settings.object_context else None
         if self.proposal is None:  # built on the first frame, which supplies the first stick pose
             self.proposal = _human_proposal(self.model, stick, self.stick_length, self.stick_radius, settings,
                                             _first_camera(self.camera).center)
         self.proposal.start_frame(stick)
-        error_fn = self.error_function(observed, stick_matrix)
-        std = self._predict()
-        result = self._anneal(self._layer_error_functions(observed, stick_matrix, error_fn), rng, std)
-        self.particles, self.weights = result.particles, result.weights
         masks = _full_resolution(_as_list(observed))
+        if chamfer is None and self.uses_chamfer:
+            chamfer = chamfer_views(masks)  # once a frame, for every layer's error and the refinement
+        error_fn = self.error_function(observed, stick_matrix, chamfer=chamfer)
+        std = self._predict()
+        result = self._anneal(self._layer_error_functions(observed, stick_matrix, error_fn, chamfer), rng, std)
+        self.particles, self.weights = result.particles, result.weights
         frame = _human_estimate(self.particles, self.weights, self.dim, result, self.proposal, error_fn,
                                 empty=all(m.area == 0 for m in masks))
         if settings.refine_steps > 0 and not frame.empty:
-            frame = self._refine(frame, masks, stick, error_fn)
+            frame = self._refine(frame, chamfer, stick, error_fn)
         self.history = np.stack([self.history[1], frame.pose])
         return frame
 
@@ -549,7 +568,7 @@ class HumanFilter:
         return np.concatenate([np.hypot(self.std[: self.dim], settings.predict_widen * np.abs(step)),
                                self.std[self.dim:]])
 
-    def _refine(self, frame: HumanFrame, masks: Sequence[ObservedMask], stick: np.ndarray | None,
+    def _refine(self, frame: HumanFrame, chamfer: Sequence[ChamferView], stick: np.ndarray | None,
                 error_fn) -> HumanFrame:
         """``settings.refine_steps`` Levenberg-Marquardt steps on the chamfer from the annealed
         estimate (:mod:`hoitrack_cli.tracking.refine`). Kept only when it does not raise this filter's
@@ -559,7 +578,7 @@ class HumanFilter:
         settings = self.settings
         cameras = [self.camera] if isinstance(self.camera, Camera) else list(self.camera)
         rendered_stick = self._rendered_stick(stick)
-        refined = refine_body_pose(self.model, cameras, chamfer_views(masks), frame.pose, settings.refine_steps,
+        refined = refine_body_pose(self.model, cameras, chamfer, frame.pose, settings.refine_steps,
                                    rendered_stick).x
         error = float(error_fn(np.concatenate([refined, frame.contact])[None])[0])
         held = np.isfinite(frame.contact)
@@ -584,18 +603,20 @@ class HumanFilter:
         return np.asarray(stick, dtype=np.float64), stick_model(self.stick_length, self.stick_radius).cones
 
     def error_function(self, observed: ObservedMask | Sequence[ObservedMask],
-                       stick_matrix: np.ndarray | None, level: int = 0) -> Callable[[np.ndarray], np.ndarray]:
+                       stick_matrix: np.ndarray | None, level: int = 0,
+                       chamfer: Sequence[ChamferView] | None = None) -> Callable[[np.ndarray], np.ndarray]:
         """The error this filter weights by on a frame's tracking-view silhouettes, with the stick
         (4, 4) rendered with the body when it does so: particles (P, D [+ 2]) -> (P,); on mask
-        pyramid ``level`` (0: full resolution, the estimate's error)."""
+        pyramid ``level`` (0: full resolution, the estimate's error); ``chamfer``: the views'
+        chamfer maps if made already (:meth:`step`)."""
         settings = self.settings
         stick = stick_matrix if settings.object_context else None
         rendered_stick = self._rendered_stick(stick)
         return human_error_function(self.model, self.camera, observed, settings.ring_points, rendered_stick,
                                     chamfer_weight=settings.chamfer_weight, level=level,
-                                    floor_weight=settings.floor_weight)
+                                    floor_weight=settings.floor_weight, chamfer=chamfer)
 
-    def _layer_error_functions(self, observed, stick_matrix: np.ndarray | None, full: Callable):
+    def _layer_error_functions(self, observed, stick_matrix: np.ndarray | None, full: Callable, chamfer=None):
         """Each annealing layer's error function (``settings.pyramid_level``; ``full`` when 0)."""
         settings = self.settings
         if self.partitions is None:
@@ -603,7 +624,8 @@ class HumanFilter:
         else:
             schedule = partitioned_pyramid_schedule(self.partitions, settings.pyramid_level,
                                                     settings.pyramid_fine_layers)
-        return layer_error_functions(lambda level: self.error_function(observed, stick_matrix, level), full, schedule)
+        return layer_error_functions(lambda level: self.error_function(observed, stick_matrix, level, chamfer), full,
+                                     schedule)
 
     def reseed(self, pose: np.ndarray, contact: np.ndarray) -> None:
         """Replace the particle set by ``pose`` (D,) and ``contact`` (2,; NaN = none) in every
