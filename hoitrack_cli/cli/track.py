@@ -48,7 +48,9 @@ def track_command(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no summary line."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
     threads: Optional[int] = typer.Option(None, "--threads", help="Threads of the compiled likelihood kernel "
-                                          "(default: all cores; 1 is faster when other work shares the cores)."),
+                                          "(default: all cores, and the next frame's object filter on a worker "
+                                          "thread; 1: one core, frame after frame, faster when other work "
+                                          "shares the cores)."),
 ) -> None:
     """Track the stick on its views, then the human on one view with contact constraints; write HDF5."""
     from ..io.config import load_config
