@@ -469,6 +469,18 @@ def _locked_message(path: Path, holder: str) -> str:
     return f"{path}: open for writing in another process ({holder}; a run in progress?)"
 
 
+def _store_checkpoint_array(group: h5py.Group, name: str, array: np.ndarray) -> h5py.Dataset:
+    """Write ``array`` as ``group[name]``: in place if a dataset of its shape and dtype is there,
+    else as a new dataset (replacing whatever was there)."""
+    existing = group.get(name)
+    if isinstance(existing, h5py.Dataset) and existing.shape == array.shape and existing.dtype == array.dtype:
+        existing[...] = array
+        return existing
+    if existing is not None:
+        del group[name]
+    return group.create_dataset(name, data=array, track_times=False)
+
+
 def check_replaceable(path: str | Path) -> None:
     """Refuse to replace ``path`` (``--overwrite``) unless it is a hoitrack results file that no
     other process is writing.
@@ -499,6 +511,55 @@ def check_replaceable(path: str | Path) -> None:
             f"{path}: not a hoitrack results file (no root attribute {', '.join(repr(k) for k in missing)}; "
             "a ground truth?); --overwrite replaces only results files"
         )
+
+
+class _GrowingDataset:
+    """A frame-major dataset of an open results file, with its row shape read once.
+
+    The per-frame append without h5py's per-call lookups: :meth:`h5py.Dataset.resize` re-reads
+    the shape and chunks from HDF5 on every call, where the new extent is known here. The row
+    itself is still written by ``Dataset.__setitem__`` (the same conversion and selection)."""
+
+    __slots__ = ("dataset", "row_shape")
+
+    def __init__(self, dataset: h5py.Dataset):
+        self.dataset = dataset
+        self.row_shape: tuple[int, ...] = dataset.shape[1:]
+
+    def write_row(self, index: int, row) -> None:
+        """Grow the dataset to ``index + 1`` rows and write ``row`` as its last."""
+        self.dataset.id.set_extent((index + 1,) + self.row_shape)
+        self.dataset[index] = row
+
+
+class _CheckpointArray:
+    """One array of a checkpoint slot: the dataset, and its shape and dtype as last written."""
+
+    __slots__ = ("dataset", "dtype", "shape")
+
+    def __init__(self, dataset: h5py.Dataset):
+        self.dataset = dataset
+        self.shape: tuple[int, ...] = dataset.shape
+        self.dtype: np.dtype = dataset.dtype
+
+    def fits(self, array: np.ndarray) -> bool:
+        return array.shape == self.shape and array.dtype == self.dtype
+
+
+class _CheckpointSlot:
+    """An open ``/checkpoint/slotK`` group: its ``frame`` tag (int64, opened once and written in
+    place) and the arrays written to it by this writer."""
+
+    __slots__ = ("arrays", "frame_tag", "group")
+
+    def __init__(self, group: h5py.Group):
+        self.group = group
+        group.attrs["frame"] = np.int64(-1)  # (re)created as an int64 scalar: invalid until written
+        self.frame_tag = h5py.h5a.open(group.id, b"frame")
+        self.arrays: dict[str, _CheckpointArray] = {}
+
+    def tag(self, frame: int) -> None:
+        self.frame_tag.write(np.asarray(frame, dtype=np.int64))
 
 
 class ResultsWriter:
@@ -532,6 +593,11 @@ class ResultsWriter:
     (a few times the largest growth of a frame so far, plus 1 MiB), because HDF5 can crash or
     corrupt the file once a write has failed for want of space. Without that room it closes the
     file, every frame so far intact, and raises :class:`~hoitrack_cli.core.errors.DiskFullError`.
+
+    Cost: a frame's write is on the tracker's critical path, so the writer opens its datasets,
+    the ``frames_written`` attribute and the checkpoint slots once and keeps them (h5py's path
+    lookups, ``resize`` and ``attrs`` calls re-read from HDF5 on every call); the file is the one
+    those calls write (``tests/test_results_speed.py``).
     """
 
     def __init__(self, file: h5py.File, path: Path, layout: _Layout, frames_written: int, last_frame: int | None,
@@ -545,6 +611,10 @@ class ResultsWriter:
         self._layout = layout
         self._specs = layout.datasets()
         self._datasets = {name: file[name] for name in self._specs}
+        self._growing = {name: _GrowingDataset(dataset) for name, dataset in self._datasets.items()}
+        self._frames_written_tag = h5py.h5a.open(file.id, ROOT_FRAMES_WRITTEN.encode())
+        self._frames_written_dtype = self._frames_written_tag.dtype
+        self._slots: dict[int, _CheckpointSlot] = {}
         self._frames_written = frames_written
         self._last_frame = last_frame
 
@@ -823,12 +893,11 @@ class ResultsWriter:
         if checkpoint is not None:
             self._write_checkpoint(n % 2, int(rows[FRAMES]), checkpoint)
         for name, row in rows.items():
-            dataset = self._datasets[name]
-            dataset.resize(n + 1, axis=0)
-            dataset[n] = row
+            self._growing[name].write_row(n, row)
         self._file.flush()
-        # Only now does the row count: a reader trusts frames_written rows, never more.
-        self._file.attrs.modify(ROOT_FRAMES_WRITTEN, np.int64(n + 1))
+        # Only now does the row count: a reader trusts frames_written rows, never more. (As
+        # attrs.modify does it: the value in the attribute's own type, written in place.)
+        self._frames_written_tag.write(np.asarray(np.int64(n + 1), dtype=self._frames_written_dtype))
         self._file.flush()
         self._frames_written = n + 1
         self._last_frame = int(rows[FRAMES])
@@ -877,20 +946,25 @@ class ResultsWriter:
         raise DiskFullError(message) from None
 
     def _write_checkpoint(self, slot: int, frame: int, arrays: Mapping[str, Any]) -> None:
-        group = self._file.require_group(f"{CHECKPOINT}/slot{slot}")
-        group.attrs["frame"] = np.int64(-1)  # invalid until every array is written
+        """Write ``arrays`` into ``/checkpoint/slot{slot}``, tagged ``frame`` once all are there.
+
+        The slot's group, tag and datasets are opened on first use and kept: an array of the
+        shape and dtype last written is written in place, any other replaces its dataset."""
+        cached = self._slots.get(slot)
+        if cached is None:
+            cached = self._slots[slot] = _CheckpointSlot(self._file.require_group(f"{CHECKPOINT}/slot{slot}"))
+        else:
+            cached.tag(-1)  # invalid until every array is written
         for name, value in sorted(arrays.items()):
             array = np.asarray(value)
             if array.dtype.kind not in "biuf":
                 raise ValueError(f"checkpoint[{name!r}]: numeric data expected, got dtype {array.dtype}")
-            existing = group.get(name)
-            if isinstance(existing, h5py.Dataset) and existing.shape == array.shape and existing.dtype == array.dtype:
-                existing[...] = array
+            known = cached.arrays.get(name)
+            if known is not None and known.fits(array):
+                known.dataset[...] = array
             else:
-                if existing is not None:
-                    del group[name]
-                group.create_dataset(name, data=array, track_times=False)
-        group.attrs.modify("frame", np.int64(frame))
+                cached.arrays[name] = _CheckpointArray(_store_checkpoint_array(cached.group, name, array))
+        cached.tag(frame)
 
     @property
     def checkpoint(self) -> dict[str, np.ndarray] | None:
@@ -1003,6 +1077,7 @@ class ResultsWriter:
                 self._file.attrs.modify(ROOT_COMPLETE, np.bool_(True))
             self._file.flush()
         finally:
+            self._slots.clear()  # their handles die with the file
             self._file.close()
             self._file = None
             self._settle_partial(complete)
