@@ -4,8 +4,10 @@ The pipeline of ``hoitrack track`` (:func:`hoitrack_cli.pipeline.run_plan`): per
 the masks, the stick APF on 8 object views (500 particles, 10 layers), the human APF on one view
 (100 particles, 10 layers) with contact constraints, Eq. 7 on every view, one results row with
 its checkpoint. Measured on ``sample_data/walk_stick`` (406x306), frames ``[0, --frames)``, with
-the command's threading policy (:mod:`hoitrack_cli.core.threads`, applied before numba starts;
-a variable set in the environment is kept).
+the command's threading policy (:mod:`hoitrack_cli.core.threads`, applied before NumPy and numba
+start; a variable set in the environment is kept). ``--config configs/walk_stick_rig.yaml`` times
+the 8-view human mode instead (the human on every view, with refinement); the first line says
+which settings ran.
 
 Figures (medians over ``--rounds``; rounds alternate the configurations so that a noisy,
 shared machine slows each of them alike):
@@ -45,7 +47,7 @@ an error, not a silent zero. ``--no-stages`` times the runs without the wrappers
 
 Usage::
 
-    python benchmarks/bench_track.py [--frames 20] [--rounds 3] [--capture sample_data/walk_stick] [--threads N]
+    python benchmarks/bench_track.py [--frames 20] [--rounds 3] [--config configs/walk_stick.yaml] [--capture DIR] [--threads N]
                                      [--cpu] [--no-stages] [--set KEY=VALUE ...] [--pyramid K [K ...]]
                                      [--pyramid-stages object human]
 """
@@ -166,15 +168,20 @@ class StageClock:
         return counted
 
 
-def run_once(capture: Path, frames: int, compare: bool, out: Path, threads: int, timed: bool,
+def bench_plan(config: Path, capture: Path | None, frames: int, compare: bool, out: Path,
+               extra: tuple[str, ...] = ()) -> pipeline.RunPlan:
+    """The run of ``config`` over frames ``[0, frames)`` (``capture``: another capture folder)."""
+    overrides = [*([f"capture={capture}"] if capture is not None else []), f"frames.stop={frames}",
+                 f"compare={'true' if compare else 'false'}", f"output={out}", *extra]
+    return pipeline.plan_run(load_config(config, overrides))
+
+
+def run_once(config: Path, capture: Path | None, frames: int, compare: bool, out: Path, threads: int, timed: bool,
              clock=time.perf_counter, extra: tuple[str, ...] = (), lookahead: bool = True
              ) -> tuple[float, dict[str, float], dict[str, float]]:
     """Seconds per frame of one run, its stage seconds per frame and evaluations per frame
     (``extra``: more ``KEY=VALUE`` config overrides; ``lookahead``: :func:`pipeline.run_plan`'s)."""
-    config = REPO / "configs" / "walk_stick.yaml"
-    overrides = [f"capture={capture}", f"frames.stop={frames}", f"compare={'true' if compare else 'false'}",
-                 f"output={out}", *extra]
-    plan = pipeline.plan_run(load_config(config, overrides))
+    plan = bench_plan(config, capture, frames, compare, out, extra)
     numba.set_num_threads(threads)
     stage_clock = StageClock(clock)
     if timed:
@@ -194,7 +201,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=20)
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--capture", type=Path, default=REPO / "sample_data" / "walk_stick")
+    parser.add_argument("--config", type=Path, default=REPO / "configs" / "walk_stick.yaml",
+                        help="the run config (default: walk_stick at the paper's settings; "
+                             "configs/walk_stick_rig.yaml: the 8-view human mode)")
+    parser.add_argument("--capture", type=Path, default=None, help="another capture folder for the config")
     parser.add_argument("--threads", type=int, default=numba.config.NUMBA_NUM_THREADS)
     parser.add_argument("--no-stages", action="store_true", help="time the runs without the stage wrappers")
     parser.add_argument("--cpu", action="store_true",
@@ -207,7 +217,8 @@ def main() -> None:
                         help="also time the sequential case with each stage's pyramid_level=K")
     parser.add_argument("--pyramid-stages", nargs="+", choices=("object", "human"), default=["object", "human"])
     args = parser.parse_args()
-    capture = args.capture.resolve()
+    capture = None if args.capture is None else args.capture.resolve()
+    config = args.config.resolve()
     clock = time.thread_time if args.cpu else time.perf_counter
 
     base = tuple(args.set)
@@ -223,12 +234,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bench.h5"
         for extra in dict.fromkeys(case[2] for case in cases.values()):  # load the numba caches
-            run_once(capture, min(2, args.frames), False, out, args.threads, False, extra=extra)
+            run_once(config, capture, min(2, args.frames), False, out, args.threads, False, extra=extra)
         for _ in range(args.rounds):
             for name, (compare, threads, extra, lookahead) in cases.items():
                 timed = not args.no_stages and not lookahead
-                seconds, stage, evaluations[name] = run_once(capture, args.frames, compare, out, threads, timed,
-                                                             clock, extra, lookahead)
+                seconds, stage, evaluations[name] = run_once(config, capture, args.frames, compare, out, threads,
+                                                             timed, clock, extra, lookahead)
                 per_frame[name].append(seconds)
                 for key in STAGES:
                     stages[name][key].append(stage[key])
@@ -242,8 +253,12 @@ def main() -> None:
           f"{numba.threading_layer()}, threads {args.threads}, env {env} (set by the policy: {THREAD_POLICY}); "
           f"{'main-thread CPU' if args.cpu else 'wall'} time; "
           f"load average {os.getloadavg()[0]:.2f}")
-    print(f"# {capture.name} frames [0, {args.frames}), {args.rounds} rounds (medians); object 8 views x 500 "
-          "particles x 10 layers; human 1 view x 100 particles x 10 layers")
+    plan = bench_plan(config, capture, args.frames, False, Path(tempfile.gettempdir()) / "bench_plan.h5", base)
+    cfg = plan.config
+    print(f"# {config.name} on {plan.capture.root.name}, frames [0, {args.frames}), {args.rounds} rounds (medians); "
+          f"object {len(plan.object_views)} views x {cfg.object.particles} particles x {cfg.object.layers} layers; "
+          f"human {len(plan.human_views)} view(s) x {cfg.human.particles} particles x {cfg.human.layers} layers, "
+          f"refine {cfg.human.refine.steps} steps")
     print(f"track_frames_per_s: {fps['track']:.3f}")
     print(f"sequential_frames_per_s: {fps['sequential']:.3f}")
     print(f"lookahead_gain: {fps['track'] / fps['sequential']:.3f}")
