@@ -36,7 +36,11 @@ the sides of a cone seen sideways under a pinhole and an approximation elsewhere
 end caps stick out up to one radius beyond a cap seen edge-on (only free ends -- head, hands, feet --
 show it, and only in the observed -> model direction, where it makes the term smaller by at most
 that). No particle's mask is rendered: the cost is ``P x (parts x samples + boundary points x
-parts)`` per view, a small fraction of the span renderer's.
+parts)`` per view, a small fraction of the span renderer's. The per-view work (projection,
+outlines, look-ups, the residuals' assembly) runs in a few compiled calls
+(:mod:`hoitrack_cli.tracking.chamfer_kernel`), bit for bit the NumPy forms that
+``tests/test_chamfer_kernel.py`` keeps as the reference; the parts' axes in the camera frame stay
+NumPy matrix products.
 
 Shapes: P particles, R parts, C views, H x W an image.
 """
@@ -45,12 +49,21 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numba import njit
 
-from ..core.camera import MIN_DEPTH_MM, Camera, distort_normalized
+from ..core.camera import Camera
 from ..render.spans import ObservedMask
+from .chamfer_kernel import (
+    bilinear_at,
+    outline_distances,
+    outline_kernel,
+    project_axes,
+    truncate,
+    write_residuals,
+)
 from .likelihood import chamfer_distance_map, contour_pixels
 
 DEFAULT_SAMPLES = 5
@@ -74,17 +87,8 @@ this (at least 0): an outline point exactly on the observed outline then costs n
 
 @njit(cache=True, nogil=True)
 def _bilinear_kernel(image, u_in, v_in, out):  # pragma: no cover - compiled
-    h, w = image.shape
     for k in range(u_in.shape[0]):
-        if not (np.isfinite(u_in[k]) and np.isfinite(v_in[k])):
-            out[k] = np.nan
-            continue
-        u = min(max(u_in[k], 0.0), w - 1.001)
-        v = min(max(v_in[k], 0.0), h - 1.001)
-        u0, v0 = int(np.floor(u)), int(np.floor(v))
-        fu, fv = u - u0, v - v0
-        out[k] = ((1 - fu) * (1 - fv) * image[v0, u0] + fu * (1 - fv) * image[v0, u0 + 1]
-                  + (1 - fu) * fv * image[v0 + 1, u0] + fu * fv * image[v0 + 1, u0 + 1])
+        out[k] = bilinear_at(image, u_in[k], v_in[k])
 
 
 def bilinear_sample(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -151,6 +155,10 @@ def project_parts(camera: Camera, transforms: np.ndarray, cones: np.ndarray,
                   samples: int = DEFAULT_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
     """Axis points of every part in the image and their image radii.
 
+    Each part's axis points ``z0 + t (z1 - z0)`` (``t`` evenly from 0 to 1) in the camera frame,
+    projected through the full camera model (:meth:`hoitrack_cli.core.camera.Camera.project`'s
+    arithmetic, compiled: :mod:`hoitrack_cli.tracking.chamfer_kernel`).
+
     Parameters
     ----------
     camera : Camera
@@ -168,36 +176,67 @@ def project_parts(camera: Camera, transforms: np.ndarray, cones: np.ndarray,
     radii : ndarray of shape (P, R, S)
         ``fx r / depth``, pixels.
     """
-    if int(samples) < 2:
-        raise ValueError(f"samples must be >= 2, got {samples!r}")
-    t = np.linspace(0.0, 1.0, int(samples))
-    z = cones[:, 0, None] + t * (cones[:, 1, None] - cones[:, 0, None])  # (R, S)
-    r = cones[:, 2, None] + t * (cones[:, 3, None] - cones[:, 2, None])
-    # In the camera frame: each part's origin and axis once, then the S points along it.
-    origin = transforms[..., :3, 3] @ camera.R.T + camera.t  # (P, R, 3)
-    axis = transforms[..., :3, 2] @ camera.R.T
-    points = origin[:, :, None] + axis[:, :, None] * z[None, :, :, None]  # (P, R, S, 3)
-    depth = points[..., 2]
-    in_front = depth > MIN_DEPTH_MM
-    safe = np.where(in_front, depth, 1.0)
-    xd, yd = distort_normalized(points[..., 0] / safe, points[..., 1] / safe, camera.dist)
-    K = camera.K
-    centres = np.stack([K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2]], axis=-1)
-    centres[~in_front] = np.nan
-    radii = np.where(in_front, K[0, 0] * r / safe, np.nan)
+    t = _axis_fractions(samples)
+    transforms, cones = _checked_parts(transforms, cones)
+    origins, axes = _camera_frame_axes(camera, transforms)
+    n_particles, n_parts = origins.shape[:2]
+    centres = np.empty((n_particles, n_parts, len(t), 2))
+    radii = np.empty((n_particles, n_parts, len(t)))
+    project_axes(origins, axes, cones, t, camera.K, camera.dist, centres, radii)
     return centres, radii
 
 
 def outline_points(centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """Both sides of each part's capsule: its axis points offset by their radii along the image
     normal of the projected axis, shape (P, R, 2 S, 2). A part seen end-on (axis shorter than
-    1e-6 px) is offset along the image u axis."""
-    axis = centres[:, :, -1] - centres[:, :, 0]  # (P, R, 2)
-    length = np.linalg.norm(axis, axis=-1, keepdims=True)
-    along = np.where(length > 1e-6, axis / np.where(length > 1e-6, length, 1.0), [1.0, 0.0])
-    normal = np.stack([-along[..., 1], along[..., 0]], axis=-1)[:, :, None]  # (P, R, 1, 2)
-    offset = radii[..., None] * normal
-    return np.concatenate([centres + offset, centres - offset], axis=2)
+    1e-6 px) is offset along the image u axis.
+
+    Parameters
+    ----------
+    centres, radii : the output of :func:`project_parts`, (P, R, S, 2) and (P, R, S)
+    """
+    centres = np.ascontiguousarray(centres, dtype=np.float64)
+    radii = np.ascontiguousarray(radii, dtype=np.float64)
+    if centres.ndim != 4 or centres.shape[2] < 1 or centres.shape[3] != 2 or radii.shape != centres.shape[:3]:
+        raise ValueError(f"Invalid shapes centres {centres.shape}, radii {radii.shape}: expected (P, R, S, 2) "
+                         "and (P, R, S) with S >= 1")
+    out = np.empty((*centres.shape[:2], 2 * centres.shape[2], 2))
+    outline_kernel(centres, radii, out)
+    return out
+
+
+def _axis_fractions(samples: int) -> np.ndarray:
+    """``np.linspace(0, 1, samples)`` (S,), read-only and shared; samples >= 2."""
+    if int(samples) < 2:
+        raise ValueError(f"samples must be >= 2, got {samples!r}")
+    return _linspace01(int(samples))
+
+
+@lru_cache(maxsize=16)
+def _linspace01(samples: int) -> np.ndarray:
+    t = np.linspace(0.0, 1.0, samples)
+    t.setflags(write=False)
+    return t
+
+
+def _checked_parts(transforms: np.ndarray, cones: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """transforms (P, R, 4, 4) as float64 and cones (R, 4) as contiguous float64, shapes checked."""
+    transforms = np.asarray(transforms, dtype=np.float64)
+    cones = np.ascontiguousarray(cones, dtype=np.float64)
+    if transforms.ndim != 4 or transforms.shape[2:] != (4, 4):
+        raise ValueError(f"Invalid transforms shape {transforms.shape}: expected (P, R, 4, 4).")
+    if cones.shape != (transforms.shape[1], 4):
+        raise ValueError(f"Invalid cones shape {cones.shape}: expected ({transforms.shape[1]}, 4).")
+    return transforms, cones
+
+
+def _camera_frame_axes(camera: Camera, transforms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each part's origin and axis direction in the camera frame, (P, R, 3) each. The products
+    stay NumPy's ``matmul`` (BLAS, which may fuse multiply-adds), so that the kernels' numbers
+    are NumPy's on any build."""
+    origins = transforms[..., :3, 3] @ camera.R.T + camera.t
+    axes = transforms[..., :3, 2] @ camera.R.T
+    return np.ascontiguousarray(origins), np.ascontiguousarray(axes)
 
 
 @njit(cache=True, nogil=True, fastmath=True)
@@ -257,6 +296,10 @@ def view_distances(camera: Camera, view: ChamferView, transforms: np.ndarray, co
                    samples: int = DEFAULT_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
     """Both directions' point distances in one view, pixels.
 
+    The outline points are those of :func:`outline_points` of :func:`project_parts`, part by part
+    (each part's ``S`` points on one side, then the ``S`` on the other), computed and looked up in
+    one compiled pass (:func:`hoitrack_cli.tracking.chamfer_kernel.outline_distances`).
+
     Returns
     -------
     model_to_observed : ndarray of shape (P, R x 2 S)
@@ -264,15 +307,26 @@ def view_distances(camera: Camera, view: ChamferView, transforms: np.ndarray, co
     observed_to_model : ndarray of shape (P, Q)
         Each observed edge point's distance to the nearest part, at most :data:`OBSERVED_TRUNCATION_PX`.
     """
-    centres, radii = project_parts(camera, transforms, cones, samples)
+    t = _axis_fractions(samples)
+    transforms, cones = _checked_parts(transforms, cones)
     if view.distance is None:
         return np.zeros((transforms.shape[0], 0)), np.zeros((transforms.shape[0], 0))
     if view.distance.shape != (camera.height, camera.width):
         raise ValueError(f"view {camera.name!r}: silhouette {view.distance.shape} does not match the camera "
                          f"({camera.height}, {camera.width})")
-    outline = outline_points(centres, radii).reshape(transforms.shape[0], -1, 2)
-    to_observed = np.maximum(bilinear_sample(view.distance, outline) - HALF_PIXEL, 0.0)
-    return to_observed, np.minimum(distances_to_parts(view.boundary, centres, radii), OBSERVED_TRUNCATION_PX)
+    origins, axes = _camera_frame_axes(camera, transforms)
+    n_particles, n_parts = origins.shape[:2]
+    to_observed = np.empty((n_particles, n_parts * 2 * len(t)))
+    ends_a, ends_b = np.empty((n_particles, n_parts, 2)), np.empty((n_particles, n_parts, 2))
+    radii_a, radii_b = np.empty((n_particles, n_parts)), np.empty((n_particles, n_parts))
+    outline_distances(origins, axes, cones, t, camera.K, camera.dist,
+                      np.ascontiguousarray(view.distance, dtype=np.float64), HALF_PIXEL,
+                      to_observed, ends_a, ends_b, radii_a, radii_b)
+    boundary = np.ascontiguousarray(view.boundary, dtype=np.float64)
+    to_model = np.empty((n_particles, boundary.shape[0]))
+    _distances_to_capsules(boundary, ends_a, ends_b, radii_a, radii_b, to_model)
+    truncate(to_model, OBSERVED_TRUNCATION_PX)
+    return to_observed, to_model
 
 
 def chamfer_terms(cameras: Sequence[Camera], views: Sequence[ChamferView], transforms: np.ndarray,
@@ -303,17 +357,18 @@ def chamfer_residuals(cameras: Sequence[Camera], views: Sequence[ChamferView], t
     (observed -> model)`` over ``|D|``: the squared analogue of :func:`chamfer_terms`, smooth
     almost everywhere (for :mod:`hoitrack_cli.tracking.refine`). Points behind the camera give 0.
     """
-    blocks = []
     n_views = len(cameras)
-    for camera, view in zip(cameras, views):
-        if view.distance is None:
-            continue
-        to_observed, to_model = view_distances(camera, view, transforms, cones, samples)
-        for d in (to_observed, to_model):
-            blocks.append(np.nan_to_num(d, nan=0.0) / (view.scale * np.sqrt(d.shape[1] * n_views)))
-    if not blocks:
+    pairs = [(camera, view) for camera, view in zip(cameras, views) if view.distance is not None]
+    if not pairs:
         return np.zeros((transforms.shape[0], 0))
-    return np.concatenate(blocks, axis=1)
+    blocks = [view_distances(camera, view, transforms, cones, samples) for camera, view in pairs]
+    out = np.empty((transforms.shape[0], sum(d.shape[1] for pair in blocks for d in pair)))
+    column = 0
+    for (_, view), pair in zip(pairs, blocks):
+        for d in pair:
+            write_residuals(d, view.scale * np.sqrt(d.shape[1] * n_views), out, column)
+            column += d.shape[1]
+    return out
 
 
 def _nanmean(values: np.ndarray) -> np.ndarray:
