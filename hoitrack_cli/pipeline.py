@@ -44,12 +44,14 @@ The object filter of frame t+1 needs nothing of frame t's human filter (its part
 random stream ``[seed, t+1, 0]``, its masks), so while the main thread runs frame t's human
 filter, Eq. 7 and the results row, one worker thread reads frame t+1's masks and runs its object
 filter, and with them the human views' chamfer maps when ``human.refine`` or the chamfer term
-needs them (:class:`_FramesAhead`). The compiled kernels and the mask decoding release the GIL, so on
-two cores the two overlap. The rows are the same, bit for bit, as without it (tested): the worker
-only ever computes what the main thread would have computed next, and hands over the object
-state of the frame the row belongs to. The worker runs only where it can pay and is safe: more
-than one numba thread (``--threads 1`` means one core: no worker) and a thread-safe numba
-threading layer (``omp`` or ``tbb``; ``workqueue`` aborts on concurrent parallel calls). An
+needs them (:class:`_FramesAhead`). The compiled kernels and the mask decoding release the GIL,
+so on two free cores the two overlap. On a machine busy with other work they queue for the same
+core instead, so :class:`_OverlapChooser` times frames with and without the worker (4 each)
+every 40 frames and keeps the faster way. The rows are the same, bit for bit, either way
+(tested): the worker only ever computes what the main thread would have computed next, and hands
+over the object state of the frame the row belongs to. The worker runs only where it can pay and
+is safe: more than one numba thread (``--threads 1`` means one core: no worker) and a thread-safe
+numba threading layer (``omp`` or ``tbb``; ``workqueue`` aborts on concurrent parallel calls). An
 error of frame t+1 (a mask that fails to decode) is raised when frame t+1 is reached, after frame
 t's row is written, as without the worker; an interrupt stops the worker before the file closes.
 
@@ -62,6 +64,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+import statistics
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -603,19 +606,60 @@ class _FrameInputs:
     chamfer: list[ChamferView] | None
 
 
+class _OverlapChooser:
+    """Whether the next frame is prepared ahead, from what frames cost each way on this machine now.
+
+    On an idle machine the worker pays (walk_stick: x1.1-1.2); with the cores busy with other
+    work it can cost 5-15 % (two threads of ours then queue for one core). A frame's cost is the
+    time from the end of one :meth:`_FramesAhead.inputs` call to the end of the next: the caller's
+    work on frame t, then frame t+1's inputs, taken from the worker or prepared on the spot. In
+    cycles of ``trial`` frames ahead, ``trial`` frames not, then ``hold`` frames the way whose
+    median cost was lower (a tie: ahead). The results do not depend on the choice.
+    """
+
+    def __init__(self, trial: int = 4, hold: int = 32, clock: Callable[[], float] = time.perf_counter) -> None:
+        self.trial, self.hold, self.clock = trial, hold, clock
+        self._calls = 0
+        self._last: float | None = None
+        self._recorded: bool | None = None  # the mode of the frame now being timed, if a trial one
+        self._costs: dict[bool, list[float]] = {True: [], False: []}
+        self._choice = True
+
+    def ahead(self) -> bool:
+        """The mode for the frame after the one whose inputs were just handed over; call once a frame."""
+        now = self.clock()
+        if self._recorded is not None and self._last is not None:
+            self._costs[self._recorded].append(now - self._last)
+        self._last = now
+        phase = self._calls % (2 * self.trial + self.hold)
+        self._calls += 1
+        if phase < 2 * self.trial:
+            self._recorded = phase < self.trial
+            return self._recorded
+        if phase == 2 * self.trial:
+            ahead, behind = (statistics.median(self._costs[m]) for m in (True, False))
+            self._choice = ahead <= behind
+            self._costs = {True: [], False: []}
+        self._recorded = None
+        return self._choice
+
+
 class _FramesAhead:
     """``prepare(frame)`` of the next frame on one worker thread while the caller works on this
     one (the module notes, "The next frame's object filter, ahead").
 
     :meth:`inputs` returns frame t's inputs (from the worker when they were asked for ahead,
-    else computed here) and hands frame t+1 to the worker. ``prepare`` must be a pure function of
-    the frames prepared before, in order (the object filter steps once per frame): the worker
-    prepares at most one frame, always the one after the last handed over.
+    else computed here) and hands frame t+1 to the worker when ``chooser`` says it pays.
+    ``prepare`` must be a pure function of the frames prepared before, in order (the object
+    filter steps once per frame): the worker prepares at most one frame, always the one after the
+    last handed over.
     """
 
-    def __init__(self, prepare: Callable[[int], _FrameInputs], enabled: bool) -> None:
+    def __init__(self, prepare: Callable[[int], _FrameInputs], enabled: bool,
+                 chooser: _OverlapChooser | None = None) -> None:
         self._prepare = prepare
         self._enabled = enabled
+        self._chooser = _OverlapChooser() if chooser is None else chooser
         self._executor: ThreadPoolExecutor | None = None
         self._pending: tuple[int, Future] | None = None
 
@@ -628,7 +672,7 @@ class _FramesAhead:
         self._pending = None
         # Decided after a frame was prepared here: numba names its layer after its first parallel call.
         self._enabled = self._enabled and _overlap_is_safe()
-        if self._enabled and following is not None:
+        if self._enabled and following is not None and self._chooser.ahead():
             if self._executor is None:
                 threads = numba.get_num_threads()  # thread-local in numba: the worker takes the caller's
                 self._executor = ThreadPoolExecutor(1, thread_name_prefix="hoitrack-ahead",

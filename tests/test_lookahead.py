@@ -230,3 +230,43 @@ def test_one_numba_thread_starts_no_worker():
         assert not pipeline._overlap_is_safe()
     finally:
         numba.set_num_threads(before)
+
+
+# --- _OverlapChooser: the worker only where it pays (a stand-in clock) ---------------------------
+
+
+def _modes(costs_by_frame, trial=2, hold=5):
+    """The chooser's modes for len(costs_by_frame) frames; frame k, done in mode m, costs
+    costs_by_frame[k][m] seconds of the stand-in clock."""
+    now = [0.0]
+    chooser = pipeline._OverlapChooser(trial=trial, hold=hold, clock=lambda: now[0])
+    modes = []
+    for costs in costs_by_frame:
+        mode = chooser.ahead()
+        modes.append(mode)
+        now[0] += costs[mode]
+    return modes
+
+
+def test_the_chooser_keeps_the_worker_where_frames_are_cheaper_with_it():
+    ahead_cheaper = [{True: 1.0, False: 2.0}] * 18
+    assert _modes(ahead_cheaper) == [True] * 2 + [False] * 2 + [True] * 5 + [True] * 2 + [False] * 2 + [True] * 5
+
+
+def test_the_chooser_goes_frame_after_frame_where_the_worker_costs():
+    ahead_dearer = [{True: 2.0, False: 1.0}] * 18
+    assert _modes(ahead_dearer) == [True] * 2 + [False] * 2 + [False] * 5 + [True] * 2 + [False] * 2 + [False] * 5
+
+
+def test_the_chooser_follows_a_change_of_load_at_its_next_trial():
+    # Free cores for the first cycle, then another job takes one: the second trial sees it.
+    costs = [{True: 1.0, False: 2.0}] * 9 + [{True: 3.0, False: 2.0}] * 9
+    modes = _modes(costs)
+    assert modes[4:9] == [True] * 5 and modes[13:18] == [False] * 5
+
+
+def test_the_chooser_compares_medians_not_a_single_slow_frame():
+    # One slow frame among the worker's trial frames (frame 0 loads the compiled kernels) does
+    # not decide against it.
+    costs = [{True: 50.0, False: 2.0}] + [{True: 1.0, False: 2.0}] * 12
+    assert _modes(costs, trial=3, hold=4)[6:10] == [True] * 4
