@@ -469,12 +469,15 @@ def _ruling(za, ra, zb, rb, c, s, inner, lx, ly, lz, n):
 
 
 @njit(cache=True, fastmath=True, nogil=True)
-def _scan_convex(pu, pv, start, stop, width, height, count, spans, join):
+def _scan_convex(pu, pv, start, stop, width, height, count, spans):
     """Bucket the pixel spans of the convex polygon pu/pv[start:stop] by row.
 
     The polygon is split at its top and bottom vertices into two chains, walked down row by row
-    (the classic scan conversion of a convex polygon). With ``join``, a span touching the row's
-    last span extends it (for parts scanned as several pieces). Returns the range of rows written.
+    (the classic scan conversion of a convex polygon); between two vertices of either chain the
+    rows run in a plain loop. A span that overlaps or touches the row's last span, or its first,
+    extends that span instead of taking a slot: the row's union, all that is counted, is the
+    same, and its spans stay few (a part's pieces arrive in order along it, and neighbouring
+    parts overlap). Returns the range of rows written.
     """
     m = stop - start
     top = start
@@ -501,7 +504,13 @@ def _scan_convex(pu, pv, start, stop, width, height, count, spans, join):
     f_x = pu[fa] + (row0 - pv[fa]) * f_slope
     b_x = pu[ba] + (row0 - pv[ba]) * b_slope
     slots = spans.shape[1]
-    for r in range(row0, row1 + 1):
+    # The last row before each chain's next vertex: row q is before a vertex at height v iff
+    # not v <= q, i.e. q <= ceil(v) - 1. Rows up to the nearer one run without the chains.
+    f_end = _last_row_before(f_next, fb == bottom, row1)
+    b_end = _last_row_before(b_next, bb == bottom, row1)
+    r = row0
+    while r <= row1:
+        # At row r, step each chain past the vertices at or above it (``pv <= r``)...
         if f_next <= r and fb != bottom:
             while f_next <= r and fb != bottom:
                 fa = fb
@@ -509,6 +518,7 @@ def _scan_convex(pu, pv, start, stop, width, height, count, spans, join):
                 f_next = pv[fb]
             f_slope = _edge_slope(pu, pv, fa, fb)
             f_x = pu[fa] + (r - pv[fa]) * f_slope
+            f_end = _last_row_before(f_next, fb == bottom, row1)
         if b_next <= r and bb != bottom:
             while b_next <= r and bb != bottom:
                 ba = bb
@@ -516,32 +526,51 @@ def _scan_convex(pu, pv, start, stop, width, height, count, spans, join):
                 b_next = pv[bb]
             b_slope = _edge_slope(pu, pv, ba, bb)
             b_x = pu[ba] + (r - pv[ba]) * b_slope
-        xf = f_x
-        xb = b_x
-        f_x += f_slope
-        b_x += b_slope
-        if xf > xb:
-            xf, xb = xb, xf
-        c0 = max(0, int(np.ceil(xf)))
-        c1 = min(width - 1, int(np.floor(xb)))
-        if c0 > c1:
-            continue
-        # Add span [c0, c1] to row r. With ``join`` a span touching the row's last one extends
-        # it (the union is unchanged): a part's pieces arrive in order along it, so its spans in
-        # a row stay few even when a thin part is scanned as many convex pieces. (Written
-        # inline: a numba call taking the arrays costs more than the rest of the row.)
-        k = count[r]
-        if join and k > 0 and c0 <= spans[r, k - 1, 1] + 1 and c1 >= spans[r, k - 1, 0] - 1:
-            spans[r, k - 1, 0] = min(c0, spans[r, k - 1, 0])
-            spans[r, k - 1, 1] = max(c1, spans[r, k - 1, 1])
-        elif k < slots:
-            spans[r, k, 0] = c0
-            spans[r, k, 1] = c1
-            count[r] = k + 1
-        else:  # out of slots (pathological overlap): widen the last span rather than lose coverage
-            spans[r, k - 1, 0] = min(c0, spans[r, k - 1, 0])
-            spans[r, k - 1, 1] = max(c1, spans[r, k - 1, 1])
+            b_end = _last_row_before(b_next, bb == bottom, row1)
+        # ...then run the rows before the next vertex of either chain without looking at them.
+        last = max(min(f_end, b_end), r)  # always progress (a NaN vertex: then row by row)
+        for q in range(r, last + 1):
+            xf = f_x
+            xb = b_x
+            f_x += f_slope
+            b_x += b_slope
+            if xf > xb:
+                xf, xb = xb, xf
+            c0 = max(0, int(np.ceil(xf)))
+            c1 = min(width - 1, int(np.floor(xb)))
+            if c0 > c1:
+                continue
+            # Add span [c0, c1] to row q: merged into the last or the first span when it
+            # overlaps or touches it (their union is one span), else in a new slot. (Written
+            # inline: a numba call taking the arrays costs more than the rest of the row.)
+            u = np.uintp(q)  # unsigned indices: no negative-index wrap-around per access
+            k = count[u]
+            j = np.uintp(k - 1)  # the row's last span, read only when there is one
+            if k > 0 and c0 <= spans[u, j, 1] + 1 and c1 >= spans[u, j, 0] - 1:
+                spans[u, j, 0] = min(c0, spans[u, j, 0])
+                spans[u, j, 1] = max(c1, spans[u, j, 1])
+            elif k > 1 and c0 <= spans[u, 0, 1] + 1 and c1 >= spans[u, 0, 0] - 1:
+                spans[u, 0, 0] = min(c0, spans[u, 0, 0])
+                spans[u, 0, 1] = max(c1, spans[u, 0, 1])
+            elif k < slots:
+                j = np.uintp(k)
+                spans[u, j, 0] = c0
+                spans[u, j, 1] = c1
+                count[u] = k + 1
+            else:  # out of slots (pathological overlap): widen the last span, never lose coverage
+                spans[u, j, 0] = min(c0, spans[u, j, 0])
+                spans[u, j, 1] = max(c1, spans[u, j, 1])
+        r = last + 1
     return row0, row1
+
+
+@njit(cache=True, fastmath=True, nogil=True, inline="always")
+def _last_row_before(v, at_bottom, row1):
+    """The last row q <= row1 with ``not v <= q`` (row1 once the chain is at the bottom vertex);
+    ``v`` is bounded by row1 + 1 first, so its conversion to an integer cannot overflow."""
+    if at_bottom:
+        return row1
+    return min(row1, int(np.ceil(min(v, row1 + 1.0))) - 1)
 
 
 @njit(cache=True, fastmath=True, nogil=True, inline="always")
@@ -563,20 +592,20 @@ def _particle_spans(cam, width, height, T, cones, ring, lx, ly, lz, pu, pv, coun
         if not _project_outline(cam, T[part], lx, ly, lz, n, pu, pv):
             continue  # a part reaching behind the camera is dropped
         if inner == 0:  # one convex outline
-            row0, row1 = _scan_convex(pu, pv, 0, n_a + n_b, width, height, count, spans, False)
+            row0, row1 = _scan_convex(pu, pv, 0, n_a + n_b, width, height, count, spans)
             lo, hi = min(lo, row0), max(hi, row1)
             continue
         # Two nested end rings (inner < 0), or a bowed outline: its two end arcs, each closed by
         # its chord, then the strips between successive ruling samples, in order along the part.
         for first, last in ((0, n_a), (n_a, n_a + n_b)):
-            row0, row1 = _scan_convex(pu, pv, first, last, width, height, count, spans, True)
+            row0, row1 = _scan_convex(pu, pv, first, last, width, height, count, spans)
             lo, hi = min(lo, row0), max(hi, row1)
         for i in range(max(inner, -1) + 1):
             _copy_point(pu, pv, _ruling_index(i, 1, n_a, n_b, inner), quad)
             _copy_point(pu, pv, _ruling_index(i + 1, 1, n_a, n_b, inner), quad + 1)
             _copy_point(pu, pv, _ruling_index(i + 1, -1, n_a, n_b, inner), quad + 2)
             _copy_point(pu, pv, _ruling_index(i, -1, n_a, n_b, inner), quad + 3)
-            row0, row1 = _scan_convex(pu, pv, quad, quad + 4, width, height, count, spans, True)
+            row0, row1 = _scan_convex(pu, pv, quad, quad + 4, width, height, count, spans)
             lo, hi = min(lo, row0), max(hi, row1)
     return lo, hi
 
@@ -651,28 +680,30 @@ def _row_counts(prefix, count, spans, lo, hi):
     inter = 0
     area = 0
     for r in range(lo, hi + 1):
-        n = count[r]
+        # Unsigned indices (all are >= 0) spare numba's negative-index wrap-around per access.
+        u = np.uintp(r)
+        n = count[u]
         if n == 0:
             continue
-        count[r] = 0
-        a = spans[r, 0, 0]
-        b = spans[r, 0, 1]
-        if n == 1:  # the common case: one part in the row
+        count[u] = 0
+        a = spans[u, 0, 0]
+        b = spans[u, 0, 1]
+        if n == 1:  # the common case: one span in the row
             area += b - a + 1
-            inter += np.int64(prefix[r, b + 1]) - np.int64(prefix[r, a])
+            inter += np.int64(prefix[u, np.uintp(b + 1)]) - np.int64(prefix[u, np.uintp(a)])
             continue
         if n == 2:  # the next most common (two legs, an arm beside the trunk): no sort
-            a2 = spans[r, 1, 0]
-            b2 = spans[r, 1, 1]
+            a2 = spans[u, 1, 0]
+            b2 = spans[u, 1, 1]
             if a2 < a:
                 a, b, a2, b2 = a2, b2, a, b
             if a2 <= b + 1:  # overlapping or adjacent: one span
                 b = max(b, b2)
             else:
                 area += b2 - a2 + 1
-                inter += np.int64(prefix[r, b2 + 1]) - np.int64(prefix[r, a2])
+                inter += np.int64(prefix[u, np.uintp(b2 + 1)]) - np.int64(prefix[u, np.uintp(a2)])
             area += b - a + 1
-            inter += np.int64(prefix[r, b + 1]) - np.int64(prefix[r, a])
+            inter += np.int64(prefix[u, np.uintp(b + 1)]) - np.int64(prefix[u, np.uintp(a)])
             continue
         _sort_row(spans, r, n)
         a = spans[r, 0, 0]
