@@ -610,7 +610,7 @@ class _OverlapChooser:
     """Whether the next frame is prepared ahead, from what frames cost each way on this machine now.
 
     On an idle machine the worker pays (walk_stick: x1.1-1.2); with the cores busy with other
-    work it can cost 5-15 % (two threads of ours then queue for one core). A frame's cost is the
+    work it can cost up to 25 % (two threads of ours then queue for one core). A frame's cost is the
     time from the end of one :meth:`_FramesAhead.inputs` call to the end of the next: the caller's
     work on frame t, then frame t+1's inputs, taken from the worker or prepared on the spot. In
     cycles of ``trial`` frames ahead, ``trial`` frames not, then ``hold`` frames the way whose
