@@ -496,25 +496,37 @@ def chain_kinematics(model: KinematicModel, params: np.ndarray, segments) -> np.
     -------
     ndarray of shape (P, J, 4, 4)
     """
+    return _forward_kinematics(model, params, chain_mask(model, segments))
+
+
+def chain_mask(model: KinematicModel, segments) -> np.ndarray:
+    """``segments`` and their ancestors, as the forward-kinematics kernel's ``needed`` mask (J,) bool."""
     needed = np.zeros(model.n_segments, dtype=np.bool_)
     for j in segments:
         j = int(j)
         while j >= 0 and not needed[j]:
             needed[j] = True
             j = int(model.parents[j])
-    return _forward_kinematics(model, params, needed)
+    return needed
+
+
+def kernel_arrays(model: KinematicModel) -> tuple[np.ndarray, ...]:
+    """The model as :func:`_forward_kinematics_kernel` takes it, in its argument order after
+    ``params``: parents, rest rotations, offsets, the DOFs' segments, axes and signs, the root's
+    translation and rotation DOFs and its rotation axes (for a compiled caller of the kernel)."""
+    return (
+        np.asarray(model.parents, dtype=np.int64), np.ascontiguousarray(model.rest_rotations, dtype=np.float64),
+        np.ascontiguousarray(model.offsets, dtype=np.float64), np.asarray(model.dof_segments, dtype=np.int64),
+        np.asarray(model.dof_axes, dtype=np.int64), np.asarray(model.dof_signs, dtype=np.float64),
+        np.asarray(model.root_translation, dtype=np.int64), np.asarray(model.root_rotation, dtype=np.int64),
+        np.array([_AXIS_LETTER.index(c) for c in model.root_order], dtype=np.int64),
+    )
 
 
 def _forward_kinematics(model: KinematicModel, params: np.ndarray, needed: np.ndarray) -> np.ndarray:
     params = np.ascontiguousarray(_check_params(model, params))
     transforms = np.zeros((params.shape[0], model.n_segments, 4, 4))
-    _forward_kinematics_kernel(
-        params, np.asarray(model.parents, dtype=np.int64), np.ascontiguousarray(model.rest_rotations, dtype=np.float64),
-        np.ascontiguousarray(model.offsets, dtype=np.float64), np.asarray(model.dof_segments, dtype=np.int64),
-        np.asarray(model.dof_axes, dtype=np.int64), np.asarray(model.dof_signs, dtype=np.float64),
-        np.asarray(model.root_translation, dtype=np.int64), np.asarray(model.root_rotation, dtype=np.int64),
-        np.array([_AXIS_LETTER.index(c) for c in model.root_order], dtype=np.int64), needed, transforms,
-    )
+    _forward_kinematics_kernel(params, *kernel_arrays(model), needed, transforms)
     return transforms
 
 

@@ -42,7 +42,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..models.kinematic import _AXIS_LETTER, KinematicModel, _forward_kinematics_kernel
+from ..models.kinematic import KinematicModel, _forward_kinematics_kernel, chain_mask, kernel_arrays
 
 
 def constraint_tests(
@@ -248,20 +248,8 @@ def _constraint_tests_kernel(transforms, stick, previous, held, capture, thresho
 
 def chain_arrays(model: KinematicModel, segments) -> tuple:
     """The forward-kinematics kernel's model arrays and the ``needed`` mask (J,) of ``segments``
-    and their ancestors, as :func:`hoitrack_cli.models.kinematic.chain_kinematics` builds them."""
-    needed = np.zeros(model.n_segments, dtype=np.bool_)
-    for j in segments:
-        j = int(j)
-        while j >= 0 and not needed[j]:
-            needed[j] = True
-            j = int(model.parents[j])
-    return (
-        np.asarray(model.parents, dtype=np.int64), np.ascontiguousarray(model.rest_rotations, dtype=np.float64),
-        np.ascontiguousarray(model.offsets, dtype=np.float64), np.asarray(model.dof_segments, dtype=np.int64),
-        np.asarray(model.dof_axes, dtype=np.int64), np.asarray(model.dof_signs, dtype=np.float64),
-        np.asarray(model.root_translation, dtype=np.int64), np.asarray(model.root_rotation, dtype=np.int64),
-        np.array([_AXIS_LETTER.index(c) for c in model.root_order], dtype=np.int64), needed,
-    )
+    and their ancestors, as :func:`hoitrack_cli.models.kinematic.chain_kinematics` passes them."""
+    return (*kernel_arrays(model), chain_mask(model, segments))
 
 
 def reach_normal_equations(
