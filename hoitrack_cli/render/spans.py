@@ -174,7 +174,9 @@ def _ring_constants(ring_points: int) -> np.ndarray:
     return constants
 
 
-def _check_inputs(transforms: np.ndarray, cones: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def check_parts(transforms: np.ndarray, cones: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rendered parts as the kernels take them: transforms (P, R, 4, 4) and cones (R, 4), both
+    contiguous float64, shapes checked and the cones valid (checked once per distinct set)."""
     transforms = np.ascontiguousarray(transforms, dtype=np.float64)
     cones = np.ascontiguousarray(cones, dtype=np.float64)
     if transforms.ndim != 4 or transforms.shape[2:] != (4, 4):
@@ -240,7 +242,7 @@ def overlap_counts_views(
     -------
     intersection, rendered : ndarray of int64, shape (P, C)
     """
-    transforms, cones = _check_inputs(transforms, cones)
+    transforms, cones = check_parts(transforms, cones)
     if len(cameras) != len(observed):
         raise ValueError(f"{len(cameras)} cameras but {len(observed)} observed masks")
     for camera, mask in zip(cameras, observed):
@@ -286,7 +288,7 @@ def render_masks(
     -------
     ndarray of bool, shape (P, H, W)
     """
-    transforms, cones = _check_inputs(transforms, cones)
+    transforms, cones = check_parts(transforms, cones)
     ring = ring_constants(ring_points)
     masks = np.zeros((transforms.shape[0], camera.height, camera.width), dtype=np.bool_)
     if transforms.shape[0] == 0:

@@ -55,7 +55,7 @@ import numpy as np
 from numba import njit
 
 from ..core.camera import Camera
-from ..render.spans import ObservedMask
+from ..render.spans import ObservedMask, check_parts
 from .chamfer_kernel import (
     bilinear_at,
     outline_distances,
@@ -177,7 +177,7 @@ def project_parts(camera: Camera, transforms: np.ndarray, cones: np.ndarray,
         ``fx r / depth``, pixels.
     """
     t = _axis_fractions(samples)
-    transforms, cones = _checked_parts(transforms, cones)
+    transforms, cones = check_parts(transforms, cones)
     origins, axes = _camera_frame_axes(camera, transforms)
     n_particles, n_parts = origins.shape[:2]
     centres = np.empty((n_particles, n_parts, len(t), 2))
@@ -217,17 +217,6 @@ def _linspace01(samples: int) -> np.ndarray:
     t = np.linspace(0.0, 1.0, samples)
     t.setflags(write=False)
     return t
-
-
-def _checked_parts(transforms: np.ndarray, cones: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """transforms (P, R, 4, 4) as float64 and cones (R, 4) as contiguous float64, shapes checked."""
-    transforms = np.asarray(transforms, dtype=np.float64)
-    cones = np.ascontiguousarray(cones, dtype=np.float64)
-    if transforms.ndim != 4 or transforms.shape[2:] != (4, 4):
-        raise ValueError(f"Invalid transforms shape {transforms.shape}: expected (P, R, 4, 4).")
-    if cones.shape != (transforms.shape[1], 4):
-        raise ValueError(f"Invalid cones shape {cones.shape}: expected ({transforms.shape[1]}, 4).")
-    return transforms, cones
 
 
 def _camera_frame_axes(camera: Camera, transforms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -308,7 +297,7 @@ def view_distances(camera: Camera, view: ChamferView, transforms: np.ndarray, co
         Each observed edge point's distance to the nearest part, at most :data:`OBSERVED_TRUNCATION_PX`.
     """
     t = _axis_fractions(samples)
-    transforms, cones = _checked_parts(transforms, cones)
+    transforms, cones = check_parts(transforms, cones)
     if view.distance is None:
         return np.zeros((transforms.shape[0], 0)), np.zeros((transforms.shape[0], 0))
     if view.distance.shape != (camera.height, camera.width):
