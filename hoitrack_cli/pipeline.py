@@ -99,7 +99,7 @@ from .io.results.runs import LABEL_HAND, LABEL_HUMAN, LABEL_OBJECT_CONTEXT, chec
 from .models.body import body_model
 from .models.kinematic import KinematicModel, forward_kinematics, joint_positions
 from .models.stick import STICK_PARAM_NAMES, stick_model, stick_pose_to_matrix
-from .render.pyramid import MaskPyramid
+from .render.pyramid import MaskPyramid, full_resolution
 from .render.spans import ObservedMask
 from .tracking.chamfer import ChamferView, chamfer_views
 from .tracking.confidence import LossDetector, ratios_names
@@ -883,7 +883,7 @@ class _Session:
                        for v in plan.views}
         chamfer = None
         if any(human.uses_chamfer for human in self.humans.values()):  # one set serves every run
-            chamfer = chamfer_views([_level0(silhouettes[v]) for v in plan.human_views])
+            chamfer = chamfer_views([full_resolution(silhouettes[v]) for v in plan.human_views])
         return _FrameInputs(object_fields, stick, object_state, silhouettes, chamfer)
 
     def close(self) -> None:
@@ -900,7 +900,7 @@ class _Session:
         stick, silhouettes = inputs.stick, inputs.silhouettes
         state: dict[str, np.ndarray] = dict(inputs.object_state)
         human_observed = [silhouettes[v] for v in plan.human_views]
-        all_observed = [_level0(m) for m in silhouettes.values()]
+        all_observed = [full_resolution(m) for m in silhouettes.values()]
         records = {}
         for run, human in self.humans.items():
             stream = STREAM_HUMAN if run == RUN_MAIN else STREAM_BASELINE
@@ -1052,11 +1052,6 @@ class _HandSession:
         tracking_view = per_view[plan.views.index(self.view)]
         report = {"error": float(tracking_view), "baseline_error": None, "contact_prob": np.zeros(2), "status": 0}
         return FrameRecord(frame=frame, runs={RUN_MAIN: record}), state, report
-
-
-def _level0(observed: ObservedMask | MaskPyramid) -> ObservedMask:
-    """The full-resolution observation."""
-    return observed.level(0) if isinstance(observed, MaskPyramid) else observed
 
 
 def observed_mask(mask: np.ndarray, pyramid_level: int) -> ObservedMask | MaskPyramid:

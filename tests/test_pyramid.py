@@ -13,7 +13,7 @@ from test_render import (
 )
 
 from hoitrack_cli.models.kinematic import clamp_to_limits
-from hoitrack_cli.render.pyramid import MaskPyramid, level_camera, reduce_mask
+from hoitrack_cli.render.pyramid import MaskPyramid, full_resolution, level_camera, reduce_mask
 from hoitrack_cli.render.spans import ObservedMask, render_masks
 from hoitrack_cli.tracking.likelihood import (
     iou_from_counts,
@@ -202,3 +202,13 @@ def test_pyramid_schedule_runs_the_last_layers_at_full_resolution():
 def test_pyramid_schedule_rejects_bad_arguments(args):
     with pytest.raises(ValueError):
         pyramid_schedule(*args)
+
+
+def test_full_resolution_is_the_mask_itself_or_a_pyramids_level_0():
+    mask = np.zeros((12, 16), dtype=bool)
+    mask[3:9, 4:11] = True
+    observed = ObservedMask.from_mask(mask)
+    pyramid = MaskPyramid.from_mask(mask, 3)
+    assert full_resolution(observed) is observed
+    assert full_resolution(pyramid) is pyramid.levels[0]
+    assert full_resolution(pyramid).area == mask.sum() and full_resolution(pyramid).shape == (12, 16)

@@ -141,3 +141,8 @@ class MaskPyramid:
         if k >= len(self.levels):
             raise ValueError(f"pyramid level {k} asked of a mask pyramid with levels 0..{len(self.levels) - 1}")
         return self.levels[k]
+
+
+def full_resolution(observed: ObservedMask | MaskPyramid) -> ObservedMask:
+    """The full-resolution mask of an observation, a pyramid's level 0."""
+    return observed.level(0) if isinstance(observed, MaskPyramid) else observed

@@ -29,7 +29,7 @@ from ..core.camera import Camera
 from ..models.body import lowest_points
 from ..models.kinematic import forward_kinematics
 from ..models.stick import STICK_ROLL_INDEX, stick_model, stick_pose_to_matrix
-from ..render.pyramid import MaskPyramid
+from ..render.pyramid import MaskPyramid, full_resolution
 from ..render.spans import DEFAULT_RING_POINTS, ObservedMask
 from .apf import AnnealingSchedule, anneal, particle_set_state, restore_particle_set
 from .chamfer import ChamferView, chamfer_terms, chamfer_views
@@ -455,7 +455,7 @@ def _as_list(observed) -> list:
 
 def _full_resolution(masks: Sequence[ObservedMask | MaskPyramid]) -> list[ObservedMask]:
     """Level 0 of each observation."""
-    return [m.level(0) if isinstance(m, MaskPyramid) else m for m in masks]
+    return [full_resolution(m) for m in masks]
 
 
 class HumanFilter:
