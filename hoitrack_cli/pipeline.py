@@ -670,9 +670,11 @@ class _FramesAhead:
             self.close()
             inputs = self._prepare(frame)
         self._pending = None
-        # Decided after a frame was prepared here: numba names its layer after its first parallel call.
-        self._enabled = self._enabled and _overlap_is_safe()
-        if self._enabled and following is not None and self._chooser.ahead():
+        # numba names its layer only after its first parallel call (a run without an object makes
+        # none before its first human step): until then, this frame goes without the worker.
+        safe = _overlap_is_safe() if self._enabled else False
+        self._enabled = safe is not False
+        if safe and following is not None and self._chooser.ahead():
             if self._executor is None:
                 threads = numba.get_num_threads()  # thread-local in numba: the worker takes the caller's
                 self._executor = ThreadPoolExecutor(1, thread_name_prefix="hoitrack-ahead",
@@ -689,15 +691,16 @@ class _FramesAhead:
             self._executor = None
 
 
-def _overlap_is_safe() -> bool:
+def _overlap_is_safe() -> bool | None:
     """Whether a worker thread may call the compiled kernels while the main thread does: more than
-    one numba thread (one means one core), and a thread-safe threading layer."""
+    one numba thread (one means one core), and a thread-safe threading layer; None while the
+    layer is not known yet (no parallel call made)."""
     if numba.get_num_threads() < 2:
         return False
     try:
         return numba.threading_layer() in ("omp", "tbb")
     except ValueError:  # no parallel call made yet: the layer is unknown
-        return False
+        return None
 
 
 class _Session:

@@ -270,3 +270,27 @@ def test_the_chooser_compares_medians_not_a_single_slow_frame():
     # not decide against it.
     costs = [{True: 50.0, False: 2.0}] + [{True: 1.0, False: 2.0}] * 12
     assert _modes(costs, trial=3, hold=4)[6:10] == [True] * 4
+
+
+def test_an_unknown_threading_layer_waits_for_the_next_frame(monkeypatch):
+    # Before numba's first parallel call its layer is unknown (None): that frame goes without the
+    # worker, and the worker starts once the layer is known safe; a layer known unsafe ends it.
+    answers = iter([None, True, True])
+    monkeypatch.setattr(pipeline, "_overlap_is_safe", lambda: next(answers))
+    prepare = _Recorder()
+    ahead = pipeline._FramesAhead(prepare, enabled=True)
+    try:
+        for frame in range(3):
+            ahead.inputs(frame, frame + 1)
+    finally:
+        ahead.close()
+    caller = threading.current_thread().name
+    assert [name == caller for _, name in prepare.calls] == [True, True, False]
+    answers = iter([False, True])
+    monkeypatch.setattr(pipeline, "_overlap_is_safe", lambda: next(answers))
+    prepare = _Recorder()
+    ahead = pipeline._FramesAhead(prepare, enabled=True)
+    for frame in range(3):
+        ahead.inputs(frame, frame + 1)
+    ahead.close()
+    assert all(name == caller for _, name in prepare.calls)  # asked once: False stays False
