@@ -14,9 +14,9 @@ import pytest
 from hoitrack_cli.models.body import body_model
 from hoitrack_cli.models.kinematic import chain_kinematics, forward_kinematics, joint_positions
 from hoitrack_cli.tracking.apf import (
-    _SurvivalCurve,
     beta_for_survival,
     reflect_into_limits,
+    survival_rate,
 )
 from hoitrack_cli.tracking.contact import (
     _site_point,
@@ -97,9 +97,8 @@ def test_survival_curve_matches_the_plain_weights(seed):
         with_impossible[rng.random(size) < 0.2] = np.inf
         variants += [with_impossible, np.full(size, np.inf)]
         for e in variants:
-            curve = _SurvivalCurve(e)
             for beta in (0.0, 1e-3, 0.7, 12.5, 300.0, 1e6):
-                assert curve(beta) == _survival_plain(e, beta)
+                assert survival_rate(e, beta) == _survival_plain(e, beta)
 
 
 def test_bisection_returns_the_beta_of_the_plain_curve():
@@ -108,7 +107,7 @@ def test_bisection_returns_the_beta_of_the_plain_curve():
     errors = rng.uniform(0.2, 0.7, 100)
     beta = beta_for_survival(errors, 0.5)
     assert abs(_survival_plain(errors, beta) - 0.5) < 1e-9
-    assert _survival_plain(errors, beta) == _SurvivalCurve(errors)(beta)
+    assert _survival_plain(errors, beta) == survival_rate(errors, beta)
 
 
 def test_one_site_is_joint_positions_row_bit_for_bit():

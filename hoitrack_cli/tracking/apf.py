@@ -193,7 +193,11 @@ def survival_rate(errors: np.ndarray, beta: float) -> float:
     """
     if not float(beta) >= 0.0:
         raise ValueError(f"beta must be >= 0, got {beta!r}")
-    return _SurvivalCurve(_check_errors(errors, "errors"))(beta)
+    errors = _check_errors(errors, "errors")
+    count, smallest, _ = _finite_range(errors)
+    if count == 0:
+        return 1.0  # every weight zero: normalise_log_weights' uniform weights, ESS = P
+    return float(_survival_kernel(errors, float(beta), smallest, np.empty(errors.shape)))
 
 
 def beta_for_survival(errors: np.ndarray, target: float, beta_max: float = DEFAULT_BETA_MAX) -> float:
@@ -229,23 +233,6 @@ def beta_for_survival(errors: np.ndarray, target: float, beta_max: float = DEFAU
     if count == 0 or largest == smallest or count / errors.size <= target:
         return 0.0
     return float(_beta_kernel(errors, float(target), float(beta_max), smallest, largest - smallest))
-
-
-class _SurvivalCurve:
-    """The survival rate of one checked error vector (P,) as a function of beta >= 0: the
-    compiled :func:`_survival_kernel` with its scratch buffer built once (what the bisection of
-    :func:`_beta_kernel` evaluates; kept callable for the tests that hold it against the plain
-    NumPy weights)."""
-
-    def __init__(self, errors: np.ndarray) -> None:
-        self.errors = errors
-        self.count, self.smallest, _ = _finite_range(errors)
-        self._buffer = np.empty(errors.shape)
-
-    def __call__(self, beta: float) -> float:
-        if self.count == 0:
-            return 1.0  # every weight zero: normalise_log_weights' uniform weights, ESS = P
-        return float(_survival_kernel(self.errors, float(beta), self.smallest, self._buffer))
 
 
 @njit(cache=True, nogil=True)
