@@ -14,6 +14,7 @@ import numpy as np
 import yaml
 
 from hoitrack_cli.core.camera import Camera, Rig, look_at_rotation
+from hoitrack_cli.core.geometry import make_transform
 from hoitrack_cli.io.calib.native import write_calibration
 
 RING_RADIUS_MM = 3000.0
@@ -154,3 +155,23 @@ def results_datasets(path: Path, *, checkpoint: bool = False) -> dict[str, np.nd
     with h5py.File(path, "r") as f:
         f.visititems(read)
     return out
+
+
+def interrupt_after(frames: int):
+    """A ``run_plan`` progress callback that interrupts the run (KeyboardInterrupt, as Ctrl-C)
+    once ``frames`` rows are written."""
+
+    def progress(step):
+        if step.done == frames:
+            raise KeyboardInterrupt
+
+    return progress
+
+
+def stick_through(point, axis, coordinate) -> np.ndarray:
+    """Stick transform (4, 4) with local z along ``axis`` and ``point`` at ``coordinate`` (mm) on it."""
+    z = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    return make_transform(np.stack([x, np.cross(z, x), z], axis=1), np.asarray(point) - coordinate * z)

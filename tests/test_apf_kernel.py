@@ -159,12 +159,17 @@ def test_beta_kernel_matches_the_numpy_bisection(size, target):
             assert got == pytest.approx(expected, rel=BETA_RTOL, abs=0.0), (size, target, beta_max, errors[:5])
 
 
-def test_beta_kernel_is_bit_identical_to_numpy_here():
-    """Not a guarantee (NumPy's exp may be its own SIMD one elsewhere), but on a CPU where NumPy's
-    float64 exp is the C library's, the pairwise sums make the kernel exactly the NumPy curve."""
+def _skip_unless_numpy_exp_is_libms() -> None:
+    """The exact-equality tests' condition: NumPy's float64 exp is the C library's here."""
     if not np.array_equal(np.exp(np.linspace(-700, 0, 10001)),
                           [math.exp(x) for x in np.linspace(-700, 0, 10001)]):
         pytest.skip("NumPy's exp is not the C library's on this CPU")
+
+
+def test_beta_kernel_is_bit_identical_to_numpy_here():
+    """Not a guarantee (NumPy's exp may be its own SIMD one elsewhere), but on a CPU where NumPy's
+    float64 exp is the C library's, the pairwise sums make the kernel exactly the NumPy curve."""
+    _skip_unless_numpy_exp_is_libms()
     rng = np.random.default_rng(11)
     for size in SIZES:
         for errors in _error_vectors(rng, size):
@@ -175,9 +180,7 @@ def test_survival_curve_is_bit_identical_to_numpy_here():
     """The curve itself, bit for bit (same condition as above): a round-off-level slip -- one
     normalisation instead of two, a sequential sum -- moves beta only when a bisection step
     lands within an ulp of the target, so only the curve shows it."""
-    if not np.array_equal(np.exp(np.linspace(-700, 0, 10001)),
-                          [math.exp(x) for x in np.linspace(-700, 0, 10001)]):
-        pytest.skip("NumPy's exp is not the C library's on this CPU")
+    _skip_unless_numpy_exp_is_libms()
     rng = np.random.default_rng(12)
     for size in SIZES:
         for errors in _error_vectors(rng, size):

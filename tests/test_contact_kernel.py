@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from helpers import stick_through
 
 from hoitrack_cli.core.geometry import axis_angle_to_matrix, make_transform
 from hoitrack_cli.io.results import read_groundtruth
@@ -99,15 +100,6 @@ def _assert_same(kernel, oracle) -> None:
     np.testing.assert_allclose(score, oracle[3], rtol=0.0, atol=EXACT_MM)
 
 
-def _stick_through(point, direction, along) -> np.ndarray:
-    """Stick transform (4, 4) whose axis passes ``point`` at coordinate ``along`` (mm), z along ``direction``."""
-    z = np.asarray(direction, dtype=np.float64) / np.linalg.norm(direction)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    return make_transform(np.stack([x, np.cross(z, x), z], axis=1), np.asarray(point) - along * z)
-
-
 @pytest.fixture(scope="module")
 def model():
     return body_model()
@@ -123,7 +115,7 @@ def _random_case(model, seed: int, n: int = 400):
     std[:3] = 60.0
     poses = diffuse(np.repeat(pose[None], n, axis=0), std, rng, model.limits)
     hand = hand_contact_points(model, forward_kinematics(model, pose[None]), "r", RADIUS)[0][0]
-    stick = _stick_through(hand + rng.normal(0.0, 30.0, 3), rng.normal(size=3), rng.uniform(-500.0, 500.0))
+    stick = stick_through(hand + rng.normal(0.0, 30.0, 3), rng.normal(size=3), rng.uniform(-500.0, 500.0))
     previous = rng.uniform(-LENGTH / 2, LENGTH / 2, (n, 2))
     previous[rng.random((n, 2)) < 0.5] = np.nan
     held = _transition_held(previous, rng, 0.2, 10.0, LENGTH / 2)
@@ -175,7 +167,7 @@ def test_hand_at_and_beyond_a_stick_end(model) -> None:
     point = hand_contact_points(model, transforms, "r", RADIUS)[0][0]
     free = np.full((1, 2), np.nan)
     for beyond in (0.0, 50.0):
-        stick = _stick_through(point, [0.3, -1.0, 0.2], LENGTH / 2 + beyond)
+        stick = stick_through(point, [0.3, -1.0, 0.2], LENGTH / 2 + beyond)
         contact, ok_contact, ok_clear, score = _kernel_tests(model, transforms, stick, free, free, True)
         _assert_same((contact, ok_contact, ok_clear, score), _numpy_tests(model, transforms, stick, free, free, True))
         if beyond > 0.0:
@@ -185,7 +177,7 @@ def test_hand_at_and_beyond_a_stick_end(model) -> None:
         distance, _ = hand_stick_distances(model, transforms, stick, LENGTH, RADIUS)
         assert distance[0, 1] == pytest.approx(beyond, abs=1e-6)
     # beyond the end by more than T_E: not captured
-    stick = _stick_through(point, [0.3, -1.0, 0.2], LENGTH / 2 + 1.5 * T_E)
+    stick = stick_through(point, [0.3, -1.0, 0.2], LENGTH / 2 + 1.5 * T_E)
     contact, *_ = _kernel_tests(model, transforms, stick, free, free, True)
     assert np.isnan(contact[0, 1])
 
@@ -196,7 +188,7 @@ def test_capture_only_at_layer_0_and_only_for_hands_free_before(model) -> None:
     pose = standing_pose(model)[None]
     transforms = forward_kinematics(model, pose)
     point = hand_contact_points(model, transforms, "r", RADIUS)[0][0]
-    stick = _stick_through(point, [1.0, 0.0, 0.3], 120.0)  # forwards: far from the left hand
+    stick = stick_through(point, [1.0, 0.0, 0.3], 120.0)  # forwards: far from the left hand
     free = np.full((1, 2), np.nan)
     let_go = np.array([[np.nan, 40.0]])  # held before, NaN after the transition
     cases = [(free, free, True, 120.0), (let_go, free, True, np.nan), (free, free, False, np.nan)]
@@ -214,7 +206,7 @@ def test_held_hands_and_only_they_are_exempt_from_the_clearance(model) -> None:
     pose = standing_pose(model)[None]
     transforms = forward_kinematics(model, pose)
     hand = transforms[0, model.segment_index("r_hand")]
-    stick = _stick_through(hand[:3, 3] + 0.5 * model.lengths[model.segment_index("r_hand")] * hand[:3, 2],
+    stick = stick_through(hand[:3, 3] + 0.5 * model.lengths[model.segment_index("r_hand")] * hand[:3, 2],
                            hand[:3, 0], 0.0)
     both_free = np.full((1, 2), np.nan)
     right_held = np.array([[np.nan, 0.0]])
@@ -230,7 +222,7 @@ def test_held_hands_and_only_they_are_exempt_from_the_clearance(model) -> None:
 def test_nan_poses_fail_the_clearance_and_score_nan(model) -> None:
     transforms = forward_kinematics(model, standing_pose(model)[None].repeat(3, axis=0))
     transforms[1] = np.nan
-    stick = _stick_through([0.0, 600.0, 1000.0], [0.0, 0.0, 1.0], 0.0)
+    stick = stick_through([0.0, 600.0, 1000.0], [0.0, 0.0, 1.0], 0.0)
     states = np.array([[np.nan, np.nan], [np.nan, 30.0], [np.nan, np.nan]])
     for capture in (True, False):
         kernel = _kernel_tests(model, transforms, stick, states, states, capture)
@@ -296,14 +288,14 @@ def test_part_clearance_matches_numpy_with_parallel_and_clipped_segments() -> No
     cases = []
     for _ in range(200):
         frame = make_transform(axis_angle_to_matrix(rng.normal(size=3)), rng.uniform(-500.0, 500.0, 3))
-        cases.append((frame, _stick_through(rng.uniform(-800.0, 800.0, 3), rng.normal(size=3), 0.0)))
+        cases.append((frame, stick_through(rng.uniform(-800.0, 800.0, 3), rng.normal(size=3), 0.0)))
     frame = make_transform(axis_angle_to_matrix(np.array([0.4, -0.3, 0.9])), np.array([100.0, -200.0, 50.0]))
     for sign in (1.0, -1.0):
         for along in (-900.0, 0.0, 160.0, 1200.0):  # before, overlapping, beyond the far end
             for tilt in (0.0, 1e-9, 1e-6, 1e-3):
                 direction = sign * frame[:3, 2] + tilt * frame[:3, 0]
                 centre = frame[:3, 3] + along * frame[:3, 2] + 120.0 * frame[:3, 1]
-                cases.append((frame, _stick_through(centre, direction, 0.0)))
+                cases.append((frame, stick_through(centre, direction, 0.0)))
     frames = np.stack([f for f, _ in cases])
     sticks = np.stack([s for _, s in cases])
     expected = stick_body_clearance(frames[:, None], cone[None], sticks, LENGTH, RADIUS)[:, 0]
@@ -320,7 +312,7 @@ def test_zero_length_part_raises_like_segment_distances(model) -> None:
     parts, cones, hands = _geometry(model)
     cones = cones.copy()
     cones[0, 1] = cones[0, 0]
-    stick = _stick_through([0.0, 600.0, 1000.0], [0.0, 0.0, 1.0], 0.0)
+    stick = stick_through([0.0, 600.0, 1000.0], [0.0, 0.0, 1.0], 0.0)
     states = np.full((1, 2), np.nan)
     with pytest.raises(ValueError, match="non-zero length"):
         stick_body_clearance(transforms[:, parts], cones, stick[None], LENGTH, RADIUS)

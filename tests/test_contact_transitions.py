@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from helpers import stick_through
 
-from hoitrack_cli.core.geometry import make_transform
 from hoitrack_cli.io.results import read_groundtruth
 from hoitrack_cli.models.body import body_model, standing_pose
 from hoitrack_cli.models.kinematic import forward_kinematics, joint_positions
@@ -185,21 +185,12 @@ def test_propagate_is_deterministic_and_validates() -> None:
 # hand_stick_distances and contact_errors (Eq. 6)
 
 
-def _stick_through(point, axis, coordinate) -> np.ndarray:
-    """Stick transform (4, 4) with local z along ``axis`` and ``point`` at ``coordinate`` on it."""
-    z = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    return make_transform(np.stack([x, np.cross(z, x), z], axis=1), np.asarray(point) - coordinate * z)
-
-
 def test_hand_stick_distances_on_the_stick_and_beyond_its_end() -> None:
     model = body_model()
     transforms = forward_kinematics(model, standing_pose(model)[None])
     point, grip = hand_contact_points(model, transforms, "r", 15.0)
     left, _ = hand_contact_points(model, transforms, "l", 15.0)
-    matrix = _stick_through(point[0], grip[0], -230.0)
+    matrix = stick_through(point[0], grip[0], -230.0)
     distance, coordinate = hand_stick_distances(model, transforms, matrix, 2 * HALF, 15.0)
     assert distance[0, 1] == pytest.approx(0.0, abs=1e-9)
     assert coordinate[0, 1] == pytest.approx(-230.0, abs=1e-9)
@@ -209,7 +200,7 @@ def test_hand_stick_distances_on_the_stick_and_beyond_its_end() -> None:
     # the right hand 100 mm beyond the stick's end and 30 mm off its axis: distance to the end point
     offset = np.cross(grip[0], [0.0, 0.0, 1.0])
     offset *= 30.0 / np.linalg.norm(offset)
-    end = _stick_through(point[0] + offset, grip[0], HALF + 100.0)
+    end = stick_through(point[0] + offset, grip[0], HALF + 100.0)
     distance, coordinate = hand_stick_distances(model, transforms, end, 2 * HALF, 15.0)
     assert coordinate[0, 1] == pytest.approx(HALF, abs=1e-9)
     assert distance[0, 1] == pytest.approx(np.hypot(100.0, 30.0), abs=1e-9)
@@ -355,8 +346,8 @@ def test_interpenetration_is_rejected_and_the_tolerance_applies() -> None:
     transforms = forward_kinematics(model, pose[None])
     torso = model.segment_index("torso")
     centre = transforms[0, torso, :3, 3] + transforms[0, torso, :3, 2] * 0.5 * model.lengths[torso]
-    through = _stick_through(centre, [1.0, 0.0, 0.0], 0.0)  # front to back through the chest
-    beside = _stick_through(centre + [0.0, 0.0, 1500.0], [1.0, 0.0, 0.0], 0.0)
+    through = stick_through(centre, [1.0, 0.0, 0.0], 0.0)  # front to back through the chest
+    beside = stick_through(centre + [0.0, 0.0, 1500.0], [1.0, 0.0, 0.0], 0.0)
     start = np.repeat(np.append(pose, [np.nan, np.nan])[None], 40, axis=0)
     std = _walk_std()
     for layer in (0, 1):
@@ -371,7 +362,7 @@ def test_interpenetration_is_rejected_and_the_tolerance_applies() -> None:
     # The threshold: a stick grazing the chest's front; its clearance c (< 0) is accepted with a
     # tolerance of -c + 1 mm and rejected with -c - 1 mm.
     radius = model.cones[torso, 2] + (model.cones[torso, 3] - model.cones[torso, 2]) * 0.5
-    graze = _stick_through(centre + [radius + 15.0 - 8.0, 0.0, 0.0], [0.0, 1.0, 0.0], 0.0)
+    graze = stick_through(centre + [radius + 15.0 - 8.0, 0.0, 0.0], [0.0, 1.0, 0.0], 0.0)
     body = forward_kinematics(model, pose[None])[:, model.rendered]
     clearance = stick_body_clearance(body, model.cones[model.rendered], graze[None], 2 * HALF, 15.0).min()
     assert -12.0 < clearance < -4.0

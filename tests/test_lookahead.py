@@ -15,7 +15,7 @@ from pathlib import Path
 import numba
 import pytest
 import yaml
-from helpers import results_datasets
+from helpers import interrupt_after, results_datasets
 
 from hoitrack_cli import pipeline
 from hoitrack_cli.core.errors import CaptureReadError
@@ -141,12 +141,8 @@ def test_an_interrupted_run_resumes_to_the_same_file(tmp_path, two_threads):
     whole.mkdir(), cut.mkdir()
     run_plan(plan_run(load_config(_config(whole, SAMPLE / "walk_stick"))))
 
-    def interrupt_after_two(step):
-        if step.done == 2:
-            raise KeyboardInterrupt
-
     with pytest.raises(KeyboardInterrupt):
-        run_plan(plan_run(load_config(_config(cut, SAMPLE / "walk_stick"))), progress=interrupt_after_two)
+        run_plan(plan_run(load_config(_config(cut, SAMPLE / "walk_stick"))), progress=interrupt_after(2))
     assert read_results(cut / "run.h5", allow_incomplete=True).frames.tolist() == [0, 1]
     assert not [t for t in threading.enumerate() if t.name.startswith("hoitrack-ahead")]  # the worker stopped
     run_plan(plan_run(load_config(_config(cut, SAMPLE / "walk_stick"))), resume=True)

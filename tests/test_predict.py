@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from helpers import results_datasets
+from helpers import interrupt_after, results_datasets
 from typer.testing import CliRunner
 
 from hoitrack_cli.cli.app import app
@@ -235,12 +235,8 @@ def test_an_interrupted_run_with_prediction_resumes_to_the_same_file(tmp_path, p
     assert _track(_config(whole, 5, human)).exit_code == 0
     plan = plan_run(load_config(_config(cut, 5, human)))
 
-    def interrupt_after_two(step):
-        if step.done == 2:
-            raise KeyboardInterrupt
-
     with pytest.raises(KeyboardInterrupt):
-        run_plan(plan, progress=interrupt_after_two)
+        run_plan(plan, progress=interrupt_after(2))
     assert read_results(cut / "grasp.h5", allow_incomplete=True).frames.tolist() == [0, 1]
     result = CliRunner().invoke(app, ["track", str(_config(cut, 5, human)), "--resume", "--quiet"])
     assert result.exit_code == 0, result.output

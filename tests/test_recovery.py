@@ -16,7 +16,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from helpers import results_datasets
+from helpers import interrupt_after, results_datasets
 
 from hoitrack_cli.evaluation.evaluate import evaluate_results
 from hoitrack_cli.init.recovery import (
@@ -350,12 +350,8 @@ def test_a_resumed_run_with_recoveries_writes_the_uninterrupted_rows(tmp_path):
     whole.mkdir(), cut.mkdir()
     run_plan(plan_run(load_config(_strict_config(whole, 5))))
 
-    def interrupt_after_three(step):
-        if step.done == 3:
-            raise KeyboardInterrupt
-
     with pytest.raises(KeyboardInterrupt):
-        run_plan(plan_run(load_config(_strict_config(cut, 5))), progress=interrupt_after_three)
+        run_plan(plan_run(load_config(_strict_config(cut, 5))), progress=interrupt_after(3))
     run_plan(plan_run(load_config(_strict_config(cut, 5))), resume=True)
     status = read_results(whole / "run.h5").human.status
     # Every frame judged lost (none can pass fit_max 0.05, so none is recovered); searched again

@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 import yaml
-from helpers import results_datasets
+from helpers import interrupt_after, results_datasets
 from typer.testing import CliRunner
 
 from hoitrack_cli.cli.app import app
@@ -194,12 +194,8 @@ def test_a_resumed_run_with_init_shape_reads_its_subject_back(tmp_path):
     assert CliRunner().invoke(app, ["track", str(_config(whole, 4, shape)), "--quiet"]).exit_code == 0
     plan = plan_run(load_config(_config(cut, 4, shape)))
 
-    def interrupt_after_two(step):
-        if step.done == 2:
-            raise KeyboardInterrupt
-
     with pytest.raises(KeyboardInterrupt):
-        run_plan(plan, progress=interrupt_after_two)
+        run_plan(plan, progress=interrupt_after(2))
     result = CliRunner().invoke(app, ["track", str(_config(cut, 4, shape)), "--resume", "--quiet"])
     assert result.exit_code == 0, result.output
     a, b = results_datasets(whole / "grasp.h5"), results_datasets(cut / "grasp.h5")

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from helpers import results_datasets
+from helpers import interrupt_after, results_datasets
 from oracle import dense_masks
 from typer.testing import CliRunner
 
@@ -179,12 +179,8 @@ def test_an_interrupted_run_keeps_its_frames_and_resumes_to_the_same_file(tmp_pa
 
     plan = plan_run(load_config(_config(cut, n_frames=5)))
 
-    def interrupt_after_two(step):
-        if step.done == 2:
-            raise KeyboardInterrupt
-
     with pytest.raises(KeyboardInterrupt):
-        run_plan(plan, progress=interrupt_after_two)
+        run_plan(plan, progress=interrupt_after(2))
     partial = read_results(cut / "grasp.h5", allow_incomplete=True)
     assert not partial.complete and partial.frames.tolist() == [0, 1]
 
